@@ -1,0 +1,100 @@
+"""`semarflow`: one command line with subcommands.
+
+Each subcommand lives in its own module under `semarflow_ros.commands` and defines
+`HELP`, `add_arguments(parser)` and `run(args) -> int`. Modules are imported only
+when their subcommand runs, so `semarflow --help` and `semarflow eval` start fast and
+never import ROS or torch unless they need them.
+
+Exit codes: 0 success, 2 bad arguments or unreadable input (one line on stderr),
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from semarflow_core.errors import SemarflowError
+
+PROG = "semarflow"
+
+# name -> (module under semarflow_ros.commands, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "Run the demo: replay the bundled sample bag through the bundled model"),
+    "node": ("node", "Run the ROS 2 flow node (same as `ros2 run semarflow_ros flow_node`)"),
+    "infer": ("infer", "Estimate flow for one image pair (+ semantic maps) and write it"),
+    "eval": ("eval_cmd", "Evaluate predicted flow against KITTI-format ground truth"),
+    "replay": ("replay", "Run the model over an MCAP/rosbag2 bag and write the results to a bag"),
+    "play": ("play", "Publish a bag's messages to live ROS 2 topics with recorded timing"),
+    "bag2dataset": ("bag2dataset", "Convert bags into the sequence layout training reads"),
+    "synth": ("synth", "Render procedural driving scenes with exact ground-truth flow"),
+    "train": ("train", "Train a SemARFlow model (unsupervised) from a YAML config"),
+    "bench": ("bench", "Measure inference latency, frames per second and memory"),
+    "export-onnx": ("export_onnx", "Export a checkpoint to an ONNX model"),
+    "import-official": ("import_official", "Convert a released SemARFlow checkpoint"),
+}
+
+
+def _top_level_parser() -> argparse.ArgumentParser:
+    lines = [f"  {name:<16} {help_}" for name, (_, help_) in COMMANDS.items()]
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="SemARFlow optical flow for ROS 2: node, bag tools, training, evaluation.",
+        epilog="commands:\n" + "\n".join(lines) + f"\n\nRun `{PROG} COMMAND --help` for details.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage=f"{PROG} [-h] [--version] COMMAND [ARGS ...]",
+    )
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    parser.add_argument("command", nargs="?", help=argparse.SUPPRESS)
+    return parser
+
+
+def build_command_parser(name: str) -> tuple[argparse.ArgumentParser, object]:
+    """Import the module of subcommand `name` and build its argument parser."""
+    module_name, help_ = COMMANDS[name]
+    module = importlib.import_module(f"semarflow_ros.commands.{module_name}")
+    parser = argparse.ArgumentParser(
+        prog=f"{PROG} {name}",
+        description=getattr(module, "__doc__", None) or help_,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    module.add_arguments(parser)
+    return parser, module
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `semarflow` console script."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in COMMANDS:
+        parser = _top_level_parser()
+        ns, _rest = parser.parse_known_args(args)
+        if ns.version:
+            from semarflow_core import __version__
+
+            print(f"{PROG} {__version__}")
+            return 0
+        if ns.command is None:
+            parser.print_help()
+            return 0 if not args else 2
+        parser.print_usage(sys.stderr)
+        print(f"{PROG}: error: unknown command {ns.command!r} (see `{PROG} --help`)",
+              file=sys.stderr)
+        return 2
+
+    name, rest = args[0], args[1:]
+    parser, module = build_command_parser(name)
+    ns = parser.parse_args(rest)  # argparse exits 2 with a usage line on bad arguments
+    try:
+        return int(module.run(ns) or 0)
+    except SemarflowError as exc:
+        print(f"{PROG} {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG} {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

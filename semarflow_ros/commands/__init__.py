@@ -1,0 +1,1 @@
+"""One module per `semarflow` subcommand (HELP, add_arguments, run)."""

@@ -1,0 +1,1 @@
+"""Unsupervised SemARFlow training: losses, augmentation, datasets, trainer, synthetic scenes."""
