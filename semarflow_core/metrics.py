@@ -1,0 +1,171 @@
+"""Flow accuracy exactly as the KITTI devkit defines it: EPE and Fl.
+
+* EPE: mean endpoint error ``|pred - gt|`` over valid pixels, in pixels.
+* Fl: share of valid pixels that are outliers, i.e. error > 3 px AND > 5 % of the
+  ground-truth magnitude, in percent.
+
+Regions: ``all`` (valid in flow_occ), ``noc`` (valid in flow_noc), ``occ`` (valid in
+flow_occ but not in flow_noc), ``fg`` / ``bg`` (split by obj_map), and a per-class
+table over a trainId map of frame 1 (as Table 5 of the paper).
+
+`evaluate_pair` returns the metrics of one image together with the raw counts, so
+that `aggregate` can either average per image (what the paper's code reports) or
+pool pixels over the whole set (what the KITTI devkit does, ``pooled=True``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from semarflow_core.errors import InputError
+from semarflow_core.labels import NUM_CLASSES, TRAIN_CLASSES
+
+OUTLIER_ABS_PX = 3.0
+OUTLIER_REL = 0.05
+REGIONS = ("all", "noc", "occ", "fg", "bg")
+
+
+def endpoint_error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Per-pixel endpoint error (H x W float64)."""
+    diff = np.asarray(pred, np.float64) - np.asarray(gt, np.float64)
+    return np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
+def outliers(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """KITTI outlier map: error > 3 px and > 5 % of |gt| (H x W bool)."""
+    err = endpoint_error(pred, gt)
+    mag = np.sqrt(np.asarray(gt, np.float64)[..., 0] ** 2 + np.asarray(gt, np.float64)[..., 1] ** 2)
+    return (err > OUTLIER_ABS_PX) & (err > OUTLIER_REL * mag)
+
+
+def _size(shape: tuple[int, ...]) -> str:
+    return f"{shape[1]}x{shape[0]}"
+
+
+def _mask(name: str, arr: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    if arr is None:
+        return None
+    m = np.asarray(arr)
+    if m.shape[:2] != shape:
+        raise InputError(f"{name} has size {_size(m.shape)}, flow has {_size(shape)}")
+    return m.astype(bool) if m.dtype == bool else m > 0
+
+
+def _counts(err: np.ndarray, out: np.ndarray, mask: np.ndarray) -> list[float]:
+    return [int(mask.sum()), float(err[mask].sum()), int(out[mask].sum())]
+
+
+def _metrics_from_counts(counts: dict[str, list[float]]) -> dict[str, float]:
+    result: dict[str, float] = {}
+    for region, (n, epe_sum, n_out) in counts.items():
+        if n > 0:
+            result[f"EPE_{region}"] = epe_sum / n
+            result[f"Fl_{region}"] = 100.0 * n_out / n
+    return result
+
+
+def evaluate_pair(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    valid_occ: np.ndarray,
+    valid_noc: np.ndarray | None = None,
+    obj_map: np.ndarray | None = None,
+    semantic: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Metrics of one flow field against KITTI-style ground truth.
+
+    pred, gt: H x W x 2; valid_occ: H x W (valid in flow_occ); valid_noc: H x W (flow_noc
+    valid), obj_map: H x W (> 0 = moving object), semantic: H x W trainIds of frame 1.
+    Returns ``EPE_*``/``Fl_*`` for every region the inputs allow, ``per_class`` when a
+    semantic map is given, and ``counts`` (raw sums used by `aggregate`).
+    """
+    pred = np.asarray(pred)
+    gt = np.asarray(gt)
+    if pred.ndim != 3 or pred.shape[2] != 2 or gt.ndim != 3 or gt.shape[2] != 2:
+        raise InputError(f"flow must be H x W x 2, got {pred.shape} and {gt.shape}")
+    if pred.shape != gt.shape:
+        raise InputError(
+            f"prediction is {_size(pred.shape)}, ground truth {_size(gt.shape)}"
+        )
+    shape = gt.shape[:2]
+    occ = _mask("valid_occ", valid_occ, shape)
+    noc = _mask("valid_noc", valid_noc, shape)
+    obj = _mask("obj_map", obj_map, shape)
+    err = endpoint_error(pred, gt)
+    out = outliers(pred, gt)
+    assert occ is not None
+    counts = {"all": _counts(err, out, occ)}
+    if noc is not None:
+        noc = noc & occ
+        counts["noc"] = _counts(err, out, noc)
+        counts["occ"] = _counts(err, out, occ & ~noc)
+    if obj is not None:
+        counts["fg"] = _counts(err, out, occ & obj)
+        counts["bg"] = _counts(err, out, occ & ~obj)
+    result: dict[str, Any] = _metrics_from_counts(counts)
+    result["counts"] = counts
+    if semantic is not None:
+        sem = np.asarray(semantic)
+        if sem.shape[:2] != shape:
+            raise InputError(f"semantic map has size {_size(sem.shape)}, flow has {_size(shape)}")
+        class_counts = {}
+        for cls in range(NUM_CLASSES):
+            mask = occ & (sem == cls)
+            if mask.any():
+                class_counts[TRAIN_CLASSES[cls]] = _counts(err, out, mask)
+        result["class_counts"] = class_counts
+        result["per_class"] = _per_class_table(class_counts, int(occ.sum()))
+    return result
+
+
+def _per_class_table(
+    class_counts: dict[str, list[float]], total: int
+) -> dict[str, dict[str, float]]:
+    table = {}
+    for name, (n, epe_sum, n_out) in class_counts.items():
+        table[name] = {
+            "share": 100.0 * n / max(total, 1),
+            "EPE": epe_sum / n,
+            "Fl": 100.0 * n_out / n,
+            "pixels": int(n),
+        }
+    return table
+
+
+def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, Any]:
+    """Combine `evaluate_pair` results over a set of images.
+
+    Per image (default, as the paper's code): each metric is the mean of the per-image
+    values over the images where that region is non-empty. ``pooled=True`` (KITTI devkit):
+    errors and outliers summed over all pixels of all images.
+    Per-class rows are always pooled (shares are meaningless per image).
+    """
+    if not results:
+        raise InputError("nothing to aggregate: no evaluated pairs")
+    summary: dict[str, Any] = {"pairs": len(results)}
+    totals: dict[str, list[float]] = {}
+    for res in results:
+        for region, c in res["counts"].items():
+            t = totals.setdefault(region, [0, 0.0, 0])
+            for i in range(3):
+                t[i] += c[i]
+    if pooled:
+        summary.update(_metrics_from_counts(totals))
+    else:
+        for region in REGIONS:
+            for key in (f"EPE_{region}", f"Fl_{region}"):
+                values = [r[key] for r in results if key in r]
+                if values:
+                    summary[key] = float(np.mean(values))
+    if all("class_counts" in r for r in results):
+        class_totals: dict[str, list[float]] = {}
+        for res in results:
+            for name, c in res["class_counts"].items():
+                t = class_totals.setdefault(name, [0, 0.0, 0])
+                for i in range(3):
+                    t[i] += c[i]
+        ordered = {n: class_totals[n] for n in TRAIN_CLASSES if n in class_totals}
+        summary["per_class"] = _per_class_table(ordered, int(totals["all"][0]))
+    return summary
