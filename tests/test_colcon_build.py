@@ -24,7 +24,8 @@ def test_colcon_build_registers_package_and_installs_executables(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     prefix = tmp_path / "install" / "semarflow_ros"
-    site = prefix / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    pyver = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    site = prefix / "lib" / pyver / "site-packages"
     env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), PYTHONPATH=str(site))
 
     lookup = subprocess.run(

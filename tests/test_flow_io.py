@@ -86,7 +86,7 @@ def test_bad_png_and_wrong_shapes(tmp_path):
     trunc = tmp_path / "trunc.png"
     flow_io.write_kitti_png(trunc, _flow())
     trunc.write_bytes(trunc.read_bytes()[:40])
-    with pytest.raises(FlowIOError, match="trunc.png"):
+    with pytest.raises(FlowIOError, match=r"trunc\.png"):
         flow_io.read_flow(trunc)
     with pytest.raises(FlowIOError, match="no such file"):
         flow_io.read_flow(tmp_path / "missing.png")
