@@ -1,0 +1,220 @@
+"""ARFlow's augmentation self-supervision (the second pass).
+
+Appearance transforms (colour jitter, Gaussian blur, additive noise) and one random affine
+transform per frame, applied consistently to both images, both semantic maps (nearest
+neighbour; one-hot happens later), the first-pass forward flow and its non-occlusion mask.
+
+Each affine transform T_k maps an output pixel x to the source pixel T_k(x) (pixel
+coordinates). Frame 1 uses the shared parameters, frame 2 the shared parameters combined
+with small "between" parameters (as ARFlow). The flow is transformed as a correspondence
+field:  F'(x) = T2^-1( T1(x) + F(T1(x)) ) - x,  valid where the source is valid, T1(x) lies
+inside frame 1 and the corresponding point lies inside the transformed frame 2.
+All operations are batched tensor ops on the flow's device.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from training.losses import masked_flow_l1, pixel_grid, sample_at
+
+IGNORE = 255
+
+
+@dataclass
+class ARConfig:
+    """Parameters of the AR pass (FACTS.md; ranges are half-widths unless a pair)."""
+
+    brightness: float = 0.5          # factor U(1 - b, 1 + b), same for both frames
+    contrast: float = 0.0
+    saturation: float = 0.0
+    blur_prob: float = 0.5           # Gaussian blur (3x3) with sigma U(blur_sigma)
+    blur_sigma: tuple[float, float] = (0.1, 1.5)
+    noise_std: float = 0.02          # additive Gaussian noise, std U(0, noise_std)
+    zoom: tuple[float, float] = (1.0, 1.4)
+    zoom_between: tuple[float, float] = (0.99, 1.01)
+    rotate: float = 0.01             # radians
+    rotate_between: float = 0.01
+    translate: float = 0.04          # fraction of width / height
+    translate_between: float = 0.005
+    hflip: bool = True
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> ARConfig:
+        d = dict(d or {})
+        for key in ("blur_sigma", "zoom", "zoom_between"):
+            if key in d:
+                d[key] = tuple(float(v) for v in d[key])
+        return cls(**d)
+
+
+def _uniform(gen: torch.Generator, n: int, lo: float, hi: float, device) -> torch.Tensor:
+    return lo + (hi - lo) * torch.rand(n, generator=gen, device=device)
+
+
+def _affine(zoom: torch.Tensor, angle: torch.Tensor, tx: torch.Tensor, ty: torch.Tensor,
+            flip: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """B x 3 x 3 matrices mapping output pixels to source pixels.
+
+    Source = c + R(angle) / zoom * (flip(x) - c) + t, with c the image centre.
+    """
+    b = zoom.shape[0]
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    cos, sin = torch.cos(angle) / zoom, torch.sin(angle) / zoom
+    m = torch.zeros(b, 3, 3, device=zoom.device, dtype=zoom.dtype)
+    sx = torch.where(flip, -torch.ones_like(zoom), torch.ones_like(zoom))
+    # linear part L = R/zoom @ diag(sx, 1); flip(x) - c = diag(sx,1) (x - c) for a centred flip
+    m[:, 0, 0], m[:, 0, 1] = cos * sx, -sin
+    m[:, 1, 0], m[:, 1, 1] = sin * sx, cos
+    m[:, 0, 2] = cx + tx - (m[:, 0, 0] * cx + m[:, 0, 1] * cy)
+    m[:, 1, 2] = cy + ty - (m[:, 1, 0] * cx + m[:, 1, 1] * cy)
+    m[:, 2, 2] = 1.0
+    return m
+
+
+@dataclass
+class ARParams:
+    """Sampled parameters of one AR transform of a batch."""
+
+    t1: torch.Tensor          # B x 3 x 3, output -> source, frame 1
+    t2: torch.Tensor          # B x 3 x 3, frame 2
+    brightness: torch.Tensor  # B
+    contrast: torch.Tensor    # B
+    saturation: torch.Tensor  # B
+    blur: torch.Tensor        # B bool
+    sigma: torch.Tensor       # B
+    noise: torch.Tensor       # B (std)
+
+
+def sample_params(b: int, h: int, w: int, cfg: ARConfig, gen: torch.Generator,
+                  device: torch.device | str) -> ARParams:
+    """Draw the random parameters of the AR transform for a batch of B pairs."""
+    u = lambda lo, hi: _uniform(gen, b, lo, hi, device)  # noqa: E731
+    zoom = u(*cfg.zoom)
+    angle = u(-cfg.rotate, cfg.rotate)
+    tx, ty = u(-cfg.translate, cfg.translate) * w, u(-cfg.translate, cfg.translate) * h
+    if cfg.hflip:
+        flip = torch.rand(b, generator=gen, device=device) < 0.5
+    else:
+        flip = torch.zeros(b, dtype=torch.bool, device=device)
+    zoom2 = zoom * u(*cfg.zoom_between)
+    angle2 = angle + u(-cfg.rotate_between, cfg.rotate_between)
+    tx2 = tx + u(-cfg.translate_between, cfg.translate_between) * w
+    ty2 = ty + u(-cfg.translate_between, cfg.translate_between) * h
+    return ARParams(
+        t1=_affine(zoom, angle, tx, ty, flip, h, w),
+        t2=_affine(zoom2, angle2, tx2, ty2, flip, h, w),
+        brightness=u(1 - cfg.brightness, 1 + cfg.brightness),
+        contrast=u(1 - cfg.contrast, 1 + cfg.contrast),
+        saturation=u(1 - cfg.saturation, 1 + cfg.saturation),
+        blur=torch.rand(b, generator=gen, device=device) < cfg.blur_prob,
+        sigma=u(*cfg.blur_sigma),
+        noise=u(0.0, cfg.noise_std),
+    )
+
+
+def apply_affine(m: torch.Tensor, pts: torch.Tensor) -> torch.Tensor:
+    """Apply B x 3 x 3 affine matrices to B x 2 x H x W point fields."""
+    b, _, h, w = pts.shape
+    flat = pts.reshape(b, 2, -1)
+    out = torch.bmm(m[:, :2, :2], flat) + m[:, :2, 2:3]
+    return out.view(b, 2, h, w)
+
+
+def _inside(pts: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    return ((x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)).float()
+
+
+def transform_image(img: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """Resample B x C x H x W images at the source points of transform m (bilinear)."""
+    b, _, h, w = img.shape
+    src = apply_affine(m, pixel_grid(b, h, w, img.device, img.dtype))
+    return sample_at(img, src, mode="bilinear", padding="zeros")
+
+
+def transform_labels(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """Resample B x H x W trainId maps (nearest); pixels from outside become IGNORE."""
+    b, h, w = labels.shape
+    src = apply_affine(m, pixel_grid(b, h, w, labels.device, torch.float32))
+    shifted = labels.float().unsqueeze(1) + 1.0  # 0 = outside after zero padding
+    out = sample_at(shifted, src, mode="nearest", padding="zeros").squeeze(1).round()
+    out = torch.where(out == 0, torch.full_like(out, IGNORE + 1), out) - 1
+    return out.to(labels.dtype)
+
+
+def transform_flow(flow: torch.Tensor, valid: torch.Tensor, t1: torch.Tensor,
+                   t2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Transform a forward flow field and its validity mask as a correspondence field.
+
+    flow: B x 2 x H x W (frame 1 -> frame 2), valid: B x 1 x H x W float (1 = valid).
+    Returns (flow', valid') of the transformed pair.
+    """
+    b, _, h, w = flow.shape
+    grid = pixel_grid(b, h, w, flow.device, flow.dtype)
+    p = apply_affine(t1, grid)
+    f = sample_at(flow, p, mode="bilinear", padding="border")
+    v = sample_at(valid.float(), p, mode="nearest", padding="zeros")
+    q = apply_affine(torch.linalg.inv(t2), p + f)
+    new_flow = q - grid
+    new_valid = v * _inside(p, h, w) * _inside(q, h, w)
+    return new_flow, new_valid
+
+
+def _gaussian_blur(img: torch.Tensor, sigma: torch.Tensor, apply: torch.Tensor) -> torch.Tensor:
+    """Per-sample 3x3 Gaussian blur (grouped convolution), only where `apply`."""
+    b, c, h, w = img.shape
+    x = torch.tensor([-1.0, 0.0, 1.0], device=img.device, dtype=img.dtype)
+    g = torch.exp(-(x[None] ** 2) / (2 * sigma[:, None].to(img.dtype) ** 2))
+    g = g / g.sum(1, keepdim=True)
+    k2 = g[:, :, None] * g[:, None, :]  # B x 3 x 3
+    ident = torch.zeros_like(k2)
+    ident[:, 1, 1] = 1.0
+    k2 = torch.where(apply[:, None, None], k2, ident)
+    weight = k2.repeat_interleave(c, 0).unsqueeze(1)  # (B*C) x 1 x 3 x 3
+    out = F.conv2d(F.pad(img.reshape(1, b * c, h, w), (1, 1, 1, 1), mode="replicate"),
+                   weight, groups=b * c)
+    return out.view(b, c, h, w)
+
+
+def appearance(img: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.Tensor:
+    """Colour jitter, blur and additive noise (B x 3 x H x W in [0, 1])."""
+    x = img * prm.brightness.view(-1, 1, 1, 1)
+    gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
+    x = (x - gray.mean((2, 3), keepdim=True)) * prm.contrast.view(-1, 1, 1, 1) + gray.mean(
+        (2, 3), keepdim=True
+    )
+    gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
+    x = (x - gray) * prm.saturation.view(-1, 1, 1, 1) + gray
+    x = _gaussian_blur(x.clamp(0, 1), prm.sigma, prm.blur)
+    noise = torch.randn(x.shape, generator=gen, device=x.device, dtype=x.dtype)
+    return (x + noise * prm.noise.view(-1, 1, 1, 1).to(x.dtype)).clamp(0, 1)
+
+
+def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | None,
+                 sem2: torch.Tensor | None, flow: torch.Tensor, valid: torch.Tensor,
+                 cfg: ARConfig, gen: torch.Generator) -> dict[str, torch.Tensor | None]:
+    """The full AR transform of a batch; returns img1, img2, sem1, sem2, flow, valid."""
+    b, _, h, w = img1.shape
+    prm = sample_params(b, h, w, cfg, gen, img1.device)
+    i1 = appearance(transform_image(img1, prm.t1), prm, gen)
+    i2 = appearance(transform_image(img2, prm.t2), prm, gen)
+    s1 = transform_labels(sem1, prm.t1) if sem1 is not None else None
+    s2 = transform_labels(sem2, prm.t2) if sem2 is not None else None
+    f, v = transform_flow(flow, valid, prm.t1, prm.t2)
+    return {"img1": i1, "img2": i2, "sem1": s1, "sem2": s2, "flow": f, "valid": v}
+
+
+def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Masked mean L1 between second-pass flow and the transformed first-pass flow."""
+    return masked_flow_l1(pred, target.detach(), valid)
+
+
+def rotation_matrix(angle: float) -> torch.Tensor:
+    """2 x 2 rotation matrix (helper for tests and docs)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return torch.tensor([[c, -s], [s, c]])

@@ -1,0 +1,234 @@
+"""Unsupervised flow losses: warping, occlusion masks, photometric distances, smoothness.
+
+Everything follows the SemARFlow / ARFlow recipe (see FACTS.md):
+- occlusion by forward-backward consistency (|F12 + F21(x + F12)|^2 > 0.01 (|F12|^2 +
+  |F21(x + F12)|^2) + 0.5) or, early in training, by the backward "range map" test;
+- photometric distances L1, SSIM (3x3) and census (3x3 soft ternary) between an image and
+  the other image warped back by the flow (border padding), occlusion-masked and
+  normalised by the mean visible fraction, summed over pyramid levels with weights
+  (finest first) and averaged over both directions;
+- optional 2nd-order edge-aware smoothness (ARFlow rows of the tables).
+
+All functions take batched NCHW tensors and are fully vectorised.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+
+OCC_ALPHA1 = 0.01
+OCC_ALPHA2 = 0.5
+RANGE_THRESHOLD = 0.2
+
+
+def pixel_grid(b: int, h: int, w: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """B x 2 x H x W pixel coordinates (x, y) of every pixel."""
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=device, dtype=dtype),
+        torch.arange(w, device=device, dtype=dtype),
+        indexing="ij",
+    )
+    return torch.stack((xs, ys), 0).unsqueeze(0).expand(b, 2, h, w)
+
+
+def sample_at(
+    x: torch.Tensor, coords: torch.Tensor, mode: str = "bilinear", padding: str = "border"
+) -> torch.Tensor:
+    """Sample `x` (B x C x H x W) at absolute pixel coordinates `coords` (B x 2 x h x w)."""
+    h, w = x.shape[-2:]
+    gx = coords[:, 0] * (2.0 / max(w - 1, 1)) - 1.0
+    gy = coords[:, 1] * (2.0 / max(h - 1, 1)) - 1.0
+    grid = torch.stack((gx, gy), dim=-1)
+    return F.grid_sample(x, grid, mode=mode, padding_mode=padding, align_corners=True)
+
+
+def warp(x: torch.Tensor, flow: torch.Tensor, padding: str = "border") -> torch.Tensor:
+    """Backward-warp `x` by `flow`: out(p) = x(p + flow(p)), bilinear, align_corners=True."""
+    b, _, h, w = flow.shape
+    coords = pixel_grid(b, h, w, flow.device, flow.dtype) + flow
+    return sample_at(x, coords, padding=padding)
+
+
+def occlusion_fb(flow12: torch.Tensor, flow21: torch.Tensor) -> torch.Tensor:
+    """Occlusion of frame 1 (B x 1 x H x W float, 1 = occluded) by fw-bw consistency."""
+    flow21_w = warp(flow21, flow12, padding="zeros")
+    diff = (flow12 + flow21_w).pow(2).sum(1, keepdim=True)
+    mag = flow12.pow(2).sum(1, keepdim=True) + flow21_w.pow(2).sum(1, keepdim=True)
+    return (diff > OCC_ALPHA1 * mag + OCC_ALPHA2).float()
+
+
+def range_map(flow21: torch.Tensor) -> torch.Tensor:
+    """Bilinear splat count in frame 1 of every frame-2 pixel moved by `flow21` (B x 1 x H x W)."""
+    b, _, h, w = flow21.shape
+    coords = pixel_grid(b, h, w, flow21.device, flow21.dtype) + flow21
+    x, y = coords[:, 0].reshape(b, -1), coords[:, 1].reshape(b, -1)
+    x0, y0 = torch.floor(x), torch.floor(y)
+    out = torch.zeros(b, h * w, device=flow21.device, dtype=flow21.dtype)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            xi, yi = x0 + dx, y0 + dy
+            wgt = (1 - (x - xi).abs()) * (1 - (y - yi).abs())
+            inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+            idx = (yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)).long()
+            out.scatter_add_(1, idx, torch.where(inside, wgt, torch.zeros_like(wgt)))
+    return out.view(b, 1, h, w)
+
+
+def occlusion_range(flow21: torch.Tensor, threshold: float = RANGE_THRESHOLD) -> torch.Tensor:
+    """Occlusion of frame 1 (1 = occluded) where the splatted backward range map < threshold."""
+    return (range_map(flow21) < threshold).float()
+
+
+def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """(1 - SSIM) / 2 on 3x3 windows (reflection padded), clamped to [0, 1]; same shape as x."""
+    c1, c2 = 0.01**2, 0.03**2
+    x = F.pad(x, (1, 1, 1, 1), mode="reflect")
+    y = F.pad(y, (1, 1, 1, 1), mode="reflect")
+    mu_x = F.avg_pool2d(x, 3, 1)
+    mu_y = F.avg_pool2d(y, 3, 1)
+    sig_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
+    sig_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
+    sig_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    num = (2 * mu_x * mu_y + c1) * (2 * sig_xy + c2)
+    den = (mu_x * mu_x + mu_y * mu_y + c1) * (sig_x + sig_y + c2)
+    return torch.clamp((1 - num / den) / 2, 0, 1)
+
+
+def _census_transform(img: torch.Tensor) -> torch.Tensor:
+    """Soft 3x3 census transform of RGB [0,1] images: B x 9 x H x W."""
+    r, g, b = img[:, 0:1], img[:, 1:2], img[:, 2:3]
+    gray = (0.2989 * r + 0.587 * g + 0.114 * b) * 255.0
+    patches = F.unfold(F.pad(gray, (1, 1, 1, 1), mode="replicate"), 3)
+    patches = patches.view(img.shape[0], 9, *img.shape[-2:])
+    t = patches - gray
+    return t / torch.sqrt(0.81 + t * t)
+
+
+def census_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Soft Hamming distance of 3x3 census transforms, B x 1 x H x W, 1-pixel border zeroed."""
+    tx, ty = _census_transform(x), _census_transform(y)
+    d = (tx - ty).pow(2)
+    dist = (d / (0.1 + d)).mean(1, keepdim=True)
+    border = torch.zeros_like(dist)
+    border[..., 1:-1, 1:-1] = 1.0
+    return dist * border
+
+
+def smoothness_2nd(flow: torch.Tensor, image: torch.Tensor, alpha: float = 10.0) -> torch.Tensor:
+    """ARFlow's 2nd-order edge-aware smoothness of `flow` guided by `image` (scalar)."""
+    def dx(t: torch.Tensor) -> torch.Tensor:
+        return t[..., :, 1:] - t[..., :, :-1]
+
+    def dy(t: torch.Tensor) -> torch.Tensor:
+        return t[..., 1:, :] - t[..., :-1, :]
+
+    wx = torch.exp(-dx(image).abs().mean(1, keepdim=True) * alpha)
+    wy = torch.exp(-dy(image).abs().mean(1, keepdim=True) * alpha)
+    fxx = dx(dx(flow))
+    fyy = dy(dy(flow))
+    return (fxx.abs() * wx[..., :, 1:]).mean() / 2 + (fyy.abs() * wy[..., 1:, :]).mean() / 2
+
+
+def resize_area(img: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Area-downsample `img` to `size` (identity when already that size)."""
+    if tuple(img.shape[-2:]) == tuple(size):
+        return img
+    return F.interpolate(img, size=size, mode="area")
+
+
+@dataclass
+class PhotometricWeights:
+    """Weights of the three photometric distances."""
+
+    l1: float = 0.15
+    ssim: float = 0.85
+    census: float = 0.0
+
+
+@dataclass
+class PhotometricConfig:
+    """Settings of `photometric_loss` (see FACTS.md)."""
+
+    level_weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0, 0.0)
+    smooth_weight: float = 0.0
+    smooth_alpha: float = 10.0
+    with_backward: bool = True
+    weights: PhotometricWeights = field(default_factory=PhotometricWeights)
+
+
+def masked_photometric(
+    img: torch.Tensor, recon: torch.Tensor, visible: torch.Tensor, w: PhotometricWeights
+) -> torch.Tensor:
+    """Weighted sum of L1/SSIM/census maps, masked by `visible`, normalised by its mean."""
+    total = img.new_zeros(())
+    if w.l1:
+        total = total + w.l1 * ((img - recon).abs() * visible).mean()
+    if w.ssim:
+        total = total + w.ssim * (ssim_distance(recon, img) * visible).mean()
+    if w.census:
+        total = total + w.census * (census_distance(recon, img) * visible).mean()
+    return total / (visible.mean() + 1e-7)
+
+
+def photometric_loss(
+    img1: torch.Tensor,
+    img2: torch.Tensor,
+    flows_fw: Sequence[torch.Tensor],
+    flows_bw: Sequence[torch.Tensor],
+    cfg: PhotometricConfig,
+    occlusion: str = "fb",
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Multi-level photometric (+ optional smoothness) loss of one first pass.
+
+    img1, img2: B x 3 x H x W in [0, 1]; flows_fw / flows_bw: lists of B x 2 x h x w,
+    finest first. `occlusion` is "fb" (forward-backward test) or "range" (range map).
+    Returns (loss, parts) where parts holds `photo`, `smooth` and the finest-level
+    visibility masks `visible1`, `visible2` (B x 1 x H x W, 1 = visible).
+    """
+    if occlusion not in ("fb", "range"):
+        raise ValueError(f"occlusion must be 'fb' or 'range', got {occlusion!r}")
+    photo = img1.new_zeros(())
+    smooth = img1.new_zeros(())
+    parts: dict[str, torch.Tensor] = {}
+    for lvl, (f12, f21) in enumerate(zip(flows_fw, flows_bw)):
+        weight = cfg.level_weights[lvl] if lvl < len(cfg.level_weights) else 0.0
+        need_smooth = lvl == 0 and cfg.smooth_weight > 0
+        if weight == 0 and not need_smooth and lvl > 0:
+            continue
+        f12, f21 = f12.float(), f21.float()
+        size = tuple(f12.shape[-2:])
+        i1, i2 = resize_area(img1, size), resize_area(img2, size)
+        with torch.no_grad():
+            if occlusion == "fb":
+                vis1 = 1.0 - occlusion_fb(f12, f21)
+                vis2 = 1.0 - occlusion_fb(f21, f12)
+            else:
+                vis1 = 1.0 - occlusion_range(f21)
+                vis2 = 1.0 - occlusion_range(f12)
+        if lvl == 0:
+            parts["visible1"], parts["visible2"] = vis1, vis2
+        if weight:
+            term = masked_photometric(i1, warp(i2, f12), vis1, cfg.weights)
+            if cfg.with_backward:
+                term = (term + masked_photometric(i2, warp(i1, f21), vis2, cfg.weights)) / 2
+            photo = photo + weight * term
+        if need_smooth:
+            s = float(min(size))
+            sm = smoothness_2nd(f12 / s, i1, cfg.smooth_alpha)
+            if cfg.with_backward:
+                sm = (sm + smoothness_2nd(f21 / s, i2, cfg.smooth_alpha)) / 2
+            smooth = smooth + sm
+    loss = photo + cfg.smooth_weight * smooth
+    parts["photo"] = photo.detach()
+    parts["smooth"] = smooth.detach()
+    return loss, parts
+
+
+def masked_flow_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Sum over pixels of mask * |pred - target|_1 divided by the sum of the mask."""
+    d = (pred.float() - target.float()).abs().sum(1, keepdim=True)
+    return (d * mask).sum() / (mask.sum() + 1e-7)
