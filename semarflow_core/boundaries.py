@@ -80,13 +80,10 @@ def occlusion_from_fb(flow_fw: Any, flow_bw: Any) -> Any:
     gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     bw_warped = cv2.remap(bw, gx + fw[..., 0], gy + fw[..., 1], cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return _fb_test(fw, bw_warped, axis=-1)
-
-
-def _fb_test(fw: Any, bw_warped: Any, axis: int) -> Any:
-    diff = ((fw + bw_warped) ** 2).sum(axis)
-    mag = (fw**2).sum(axis) + (bw_warped**2).sum(axis)
-    return diff > 0.01 * mag + 0.5
+    fu, fv = fw[..., 0], fw[..., 1]
+    bu, bv = bw_warped[..., 0], bw_warped[..., 1]
+    su, sv = fu + bu, fv + bv  # per component: a reduction over a size-2 axis is slow
+    return su * su + sv * sv > 0.01 * (fu * fu + fv * fv + bu * bu + bv * bv) + 0.5
 
 
 def _occlusion_torch(flow_fw: Any, flow_bw: Any) -> Any:
@@ -109,7 +106,9 @@ def _occlusion_torch(flow_fw: Any, flow_bw: Any) -> Any:
     grid = torch.stack([x, y], dim=-1)
     bw_warped = F.grid_sample(bw, grid, mode="bilinear", padding_mode="zeros",
                               align_corners=True)
-    return _fb_test(fw, bw_warped, axis=1).reshape(*lead, h, w)
+    diff = ((fw + bw_warped) ** 2).sum(1)
+    mag = (fw**2).sum(1) + (bw_warped**2).sum(1)
+    return (diff > 0.01 * mag + 0.5).reshape(*lead, h, w)
 
 
 def flow_difference(flow: np.ndarray) -> np.ndarray:
@@ -117,9 +116,26 @@ def flow_difference(flow: np.ndarray) -> np.ndarray:
     flow = np.asarray(flow, dtype=np.float32)
     if flow.ndim != 3 or flow.shape[2] != 2 or flow.shape[0] == 0 or flow.shape[1] == 0:
         raise InputError(f"flow must be H x W x 2, got {flow.shape}")
-    flow = np.where(np.isfinite(flow), flow, 0.0).astype(np.float32)
+    flow = _finite(flow)
     ranges = cv2.dilate(flow, _KERNEL3) - cv2.erode(flow, _KERNEL3)
-    return np.sqrt((ranges**2).sum(axis=2))
+    return cv2.magnitude(ranges[..., 0], ranges[..., 1])
+
+
+def _finite(flow: np.ndarray) -> np.ndarray:
+    """`flow` with non-finite values replaced by 0 (no copy when all are finite)."""
+    if np.isfinite(flow.sum()):
+        return flow
+    return np.where(np.isfinite(flow), flow, 0.0).astype(np.float32)
+
+
+def _within_radius(edges: np.ndarray, radius: int) -> np.ndarray:
+    """H x W bool: pixels within Euclidean `radius` px of a True pixel of `edges`."""
+    if radius <= 10:  # dilation by a disk: exact and fast for small radii
+        yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+        disk = (xx * xx + yy * yy <= radius * radius).astype(np.uint8)
+        return cv2.dilate(edges.view(np.uint8), disk) > 0
+    dist = cv2.distanceTransform((~edges).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return dist <= radius
 
 
 def semantic_edges(labels: np.ndarray, classes: Iterable[int]) -> np.ndarray:
@@ -129,7 +145,9 @@ def semantic_edges(labels: np.ndarray, classes: Iterable[int]) -> np.ndarray:
         raise InputError(f"label map must be an H x W integer array, got {lab.shape} {lab.dtype}")
     lab = lab.astype(np.uint16, copy=False) if lab.dtype != np.uint8 else lab
     differs = cv2.dilate(lab, _KERNEL3) != cv2.erode(lab, _KERNEL3)
-    in_cls = np.isin(lab, np.asarray(tuple(classes), dtype=np.int64)).view(np.uint8)
+    lut = np.zeros(65536 if lab.dtype == np.uint16 else 256, np.uint8)
+    lut[np.asarray(tuple(classes), dtype=np.intp)] = 1
+    in_cls = lut[lab]
     return differs & (cv2.dilate(in_cls, _KERNEL3) > 0)
 
 
@@ -149,7 +167,8 @@ def motion_boundaries(
     """
     s = BoundarySettings(float(threshold), float(relative), semantic_radius, tuple(classes))
     diff = flow_difference(flow)
-    mag = np.sqrt((np.nan_to_num(np.asarray(flow, np.float32)) ** 2).sum(axis=2))
+    flow = _finite(np.asarray(flow, dtype=np.float32))
+    mag = cv2.magnitude(flow[..., 0], flow[..., 1])
     mask = (diff > s.threshold) & (diff > s.relative * mag)
     if labels is None:
         return mask
@@ -161,5 +180,4 @@ def motion_boundaries(
         return np.zeros_like(mask)
     if s.semantic_radius == 0:
         return mask & edges
-    dist = cv2.distanceTransform((~edges).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return mask & (dist <= s.semantic_radius)
+    return mask & _within_radius(edges, int(s.semantic_radius))

@@ -156,3 +156,21 @@ def test_shape_errors():
         motion_boundaries(np.zeros((4, 4), np.float32))
     with pytest.raises(InputError):
         semantic_edges(np.zeros((4, 4), np.float32), (CAR,))
+
+
+def test_radius_paths_agree_with_a_brute_force_distance():
+    from semarflow_core.boundaries import _within_radius
+
+    rng = np.random.default_rng(3)
+    edges = rng.random((30, 40)) > 0.97
+    pts = np.argwhere(edges)
+    yy, xx = np.mgrid[:30, :40]
+    d2 = ((yy[..., None] - pts[:, 0]) ** 2 + (xx[..., None] - pts[:, 1]) ** 2).min(axis=2)
+    for r in (1, 3, 10, 11, 14):
+        np.testing.assert_array_equal(_within_radius(edges, r), d2 <= r * r)
+
+
+def test_non_finite_flow_is_treated_as_zero():
+    fw, _, _ = scene()
+    fw[0, 0] = np.nan
+    assert motion_boundaries(fw).sum() == (box_edge_distance() == 0).sum()
