@@ -1,0 +1,288 @@
+"""Semantic augmentation (SemARFlow's third pass) and its occluder cache.
+
+1. Object finding on frame-1 semantic maps (trainIds, at network size):
+   vehicles = connected components of {car, truck, bus, train} whose bounding box is
+   50-300 px wide, 50-150 px high and filled > 60 %; poles = the pole pixels
+   ({pole, traffic light, traffic sign}) inside the 200-px-wide full-height window with
+   the most pole pixels, kept if that window holds > 10 % pole pixels. The pixel sizes are
+   the paper's at 256 x 832 and scale with the network size.
+2. `OccluderCache`: per class up to `capacity` cutouts (image crop, semantic crop, mask,
+   position, mean first-pass flow over the mask); random replacement once full; a class
+   is used only once its cache is full. The cache lives on the training device and is
+   saved in the trainer state (`state_dict`) so a resumed run continues exactly.
+3. `semantic_augment`: sample a cutout per image and class (classes in random order),
+   scale its mean flow by U(0.8, 1.5) and reverse it with p = 0.5, paste it at its original
+   location into frame 1 and translated by that motion into frame 2 (images and semantics);
+   target flow inside the mask = that motion; loss mask = max(non-occluded, mask); sky:
+   target flow halved and added to the loss mask. Options: vehicles only, no poles/sky,
+   "loss on new occlusions only".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from semarflow_core.labels import POLES, SKY, VEHICLES
+from training.losses import pixel_grid, sample_at, warp
+
+REFERENCE_SIZE = (256, 832)
+CLASSES = ("vehicle", "pole")
+
+
+@dataclass
+class SemAugConfig:
+    """Settings of the semantic augmentation (defaults = the paper's final model)."""
+
+    vehicles: bool = True
+    poles: bool = True
+    sky: bool = True
+    cache_size: int = 100
+    scale_range: tuple[float, float] = (0.8, 1.5)
+    reverse_prob: float = 0.5
+    loss_on_new_occ_only: bool = False
+    vehicle_width: tuple[float, float] = (50, 300)
+    vehicle_height: tuple[float, float] = (50, 150)
+    vehicle_fill: float = 0.6
+    pole_window: float = 200
+    pole_fraction: float = 0.1
+    reference_size: tuple[int, int] = REFERENCE_SIZE
+    classes: tuple[str, ...] = field(init=False, default=())
+
+    def __post_init__(self) -> None:
+        self.classes = tuple(c for c, on in zip(CLASSES, (self.vehicles, self.poles)) if on)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> SemAugConfig:
+        d = dict(d or {})
+        for key in ("scale_range", "vehicle_width", "vehicle_height", "reference_size"):
+            if key in d:
+                d[key] = tuple(d[key])
+        return cls(**d)
+
+
+@dataclass
+class Cutout:
+    """One object found in a frame: crop box (y0, x0, h, w), mask crop (h x w bool)."""
+
+    cls: str
+    y0: int
+    x0: int
+    mask: np.ndarray
+
+
+def find_vehicles(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
+    """Vehicle cutouts of one H x W trainId map (paper's box size and fill rules)."""
+    h, w = sem.shape
+    sy, sx = h / cfg.reference_size[0], w / cfg.reference_size[1]
+    veh = np.isin(sem, VEHICLES).astype(np.uint8)
+    if not veh.any():
+        return []
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(veh, connectivity=8)
+    out = []
+    for i in range(1, n):
+        x0, y0, bw, bh, area = (int(v) for v in stats[i])
+        if not (cfg.vehicle_width[0] * sx <= bw <= cfg.vehicle_width[1] * sx):
+            continue
+        if not (cfg.vehicle_height[0] * sy <= bh <= cfg.vehicle_height[1] * sy):
+            continue
+        if area <= cfg.vehicle_fill * bw * bh:
+            continue
+        out.append(Cutout("vehicle", y0, x0, labels[y0:y0 + bh, x0:x0 + bw] == i))
+    return out
+
+
+def find_pole(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
+    """The pole-group cutout of one H x W trainId map (best 200-px window, > 10 % poles)."""
+    h, w = sem.shape
+    win = max(1, min(w, round(cfg.pole_window * w / cfg.reference_size[1])))
+    pole = np.isin(sem, POLES)
+    cols = pole.sum(0)
+    csum = np.concatenate(([0], np.cumsum(cols)))
+    sums = csum[win:] - csum[:-win]
+    best = int(np.argmax(sums))
+    if sums[best] <= cfg.pole_fraction * win * h:
+        return []
+    sub = pole[:, best:best + win]
+    ys, xs = np.nonzero(sub)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    return [Cutout("pole", int(y0), int(best + x0), sub[y0:y1, x0:x1].copy())]
+
+
+def find_objects(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
+    """All cutouts of the enabled classes in one H x W trainId map."""
+    found: list[Cutout] = []
+    if cfg.vehicles:
+        found += find_vehicles(sem, cfg)
+    if cfg.poles:
+        found += find_pole(sem, cfg)
+    return found
+
+
+class OccluderCache:
+    """Per-class cache of cutouts with random replacement, kept on one device."""
+
+    KEYS = ("img", "sem", "mask", "pos", "flow")
+
+    def __init__(self, classes: tuple[str, ...], capacity: int = 100,
+                 device: torch.device | str = "cpu") -> None:
+        self.classes = tuple(classes)
+        self.capacity = int(capacity)
+        self.device = torch.device(device)
+        self.entries: dict[str, list[dict[str, torch.Tensor]]] = {c: [] for c in self.classes}
+
+    def __len__(self) -> int:
+        return sum(len(v) for v in self.entries.values())
+
+    def size(self, cls: str) -> int:
+        return len(self.entries[cls])
+
+    def ready(self, cls: str) -> bool:
+        """A class is used only once its cache is full."""
+        return len(self.entries[cls]) >= self.capacity
+
+    def push(self, cls: str, entry: dict[str, torch.Tensor], gen: torch.Generator) -> None:
+        """Add an entry; once full, replace a uniformly random one."""
+        items = self.entries[cls]
+        if len(items) < self.capacity:
+            items.append(entry)
+        else:
+            idx = int(torch.randint(0, self.capacity, (1,), generator=gen, device=gen.device))
+            items[idx] = entry
+
+    def sample(self, cls: str, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        """A uniformly random entry (kept in the cache)."""
+        items = self.entries[cls]
+        idx = int(torch.randint(0, len(items), (1,), generator=gen, device=gen.device))
+        return items[idx]
+
+    def add_batch(self, img1: torch.Tensor, sem1: torch.Tensor, flow: torch.Tensor,
+                  cfg: SemAugConfig, gen: torch.Generator) -> int:
+        """Find objects in a batch (img B x 3 x H x W [0,1], sem B x H x W, first-pass flow)
+        and push them; returns how many were added."""
+        sem_np = sem1.detach().to("cpu", torch.uint8).numpy()
+        added = 0
+        for b in range(sem_np.shape[0]):
+            for cut in find_objects(sem_np[b], cfg):
+                if cut.cls not in self.entries:
+                    continue
+                h, w = cut.mask.shape
+                ys, xs = slice(cut.y0, cut.y0 + h), slice(cut.x0, cut.x0 + w)
+                mask = torch.from_numpy(cut.mask).to(self.device)
+                fcrop = flow[b, :, ys, xs].detach().float().to(self.device)
+                mean_flow = (fcrop * mask).sum((1, 2)) / mask.sum().clamp(min=1)
+                entry = {
+                    "img": (img1[b, :, ys, xs].detach().clamp(0, 1) * 255).round()
+                    .to(self.device, torch.uint8),
+                    "sem": sem1[b, ys, xs].detach().to(self.device, torch.uint8),
+                    "mask": mask,
+                    "pos": torch.tensor([cut.y0, cut.x0], dtype=torch.long),
+                    "flow": mean_flow,
+                }
+                self.push(cut.cls, entry, gen)
+                added += 1
+        return added
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "capacity": self.capacity,
+            "classes": list(self.classes),
+            "entries": {c: [{k: v.cpu() for k, v in e.items()} for e in items]
+                        for c, items in self.entries.items()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.capacity = int(state["capacity"])
+        self.classes = tuple(state["classes"])
+        self.entries = {c: [{k: v.to(self.device) if k != "pos" else v for k, v in e.items()}
+                            for e in items] for c, items in state["entries"].items()}
+
+
+def _paste_canvas(entries: list[dict[str, torch.Tensor] | None], h: int, w: int,
+                  device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Place one cutout per image on empty canvases: img B x 3, sem B x 1, mask B x 1."""
+    b = len(entries)
+    img = torch.zeros(b, 3, h, w, device=device)
+    sem = torch.zeros(b, 1, h, w, device=device)
+    mask = torch.zeros(b, 1, h, w, device=device)
+    for i, e in enumerate(entries):
+        if e is None:
+            continue
+        y0, x0 = (int(v) for v in e["pos"])
+        ch, cw = e["mask"].shape
+        ch, cw = min(ch, h - y0), min(cw, w - x0)
+        if ch <= 0 or cw <= 0:
+            continue
+        m = e["mask"][:ch, :cw].float()
+        img[i, :, y0:y0 + ch, x0:x0 + cw] = e["img"][:, :ch, :cw].float() / 255.0 * m
+        sem[i, 0, y0:y0 + ch, x0:x0 + cw] = e["sem"][:ch, :cw].float() * m
+        mask[i, 0, y0:y0 + ch, x0:x0 + cw] = m
+    return img, sem, mask
+
+
+def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
+                     sem2: torch.Tensor, flow: torch.Tensor, noc: torch.Tensor,
+                     cache: OccluderCache, cfg: SemAugConfig,
+                     gen: torch.Generator) -> dict[str, torch.Tensor] | None:
+    """Build the third-pass sample, or None when no class is enabled/ready and no sky.
+
+    img*: B x 3 x H x W [0, 1]; sem*: B x H x W trainIds; flow: first-pass forward flow
+    B x 2 x H x W; noc: its non-occlusion mask B x 1 x H x W. Returns img1, img2, sem1,
+    sem2 (augmented), flow (target), valid (loss mask) and objects (pasted mask, frame 1).
+    """
+    ready = [c for c in cfg.classes if cache.ready(c)]
+    if not ready and not cfg.sky:
+        return None
+    b, _, h, w = img1.shape
+    dev = img1.device
+    img1, img2 = img1.clone(), img2.clone()
+    s1, s2 = sem1.clone(), sem2.clone()
+    target = flow.detach().float().clone()
+    noc = noc.float()
+    objects = torch.zeros(b, 1, h, w, device=dev)
+    objects2 = torch.zeros(b, 1, h, w, device=dev)
+    extra = torch.zeros(b, 1, h, w, device=dev)  # always supervised (sky)
+    if cfg.sky:
+        sky = (sem1 == SKY).unsqueeze(1)
+        target = torch.where(sky, target * 0.5, target)
+        extra = torch.maximum(extra, sky.float())
+    # per image a random order of the ready classes
+    orders = [[ready[j] for j in torch.randperm(len(ready), generator=gen, device=gen.device)]
+              for _ in range(b)]
+    grid = pixel_grid(b, h, w, dev, torch.float32)
+    for slot in range(len(ready)):
+        entries = [cache.sample(orders[i][slot], gen) for i in range(b)]
+        scale = cfg.scale_range[0] + (cfg.scale_range[1] - cfg.scale_range[0]) * torch.rand(
+            b, generator=gen, device=gen.device)
+        sign = torch.where(torch.rand(b, generator=gen, device=gen.device) < cfg.reverse_prob,
+                           -1.0, 1.0)
+        motion = torch.stack([e["flow"].to(dev) for e in entries]) * (scale * sign).to(dev)[:, None]
+        c_img, c_sem, c_mask = _paste_canvas(entries, h, w, dev)
+        m1 = c_mask > 0.5
+        img1 = torch.where(m1, c_img, img1)
+        s1 = torch.where(m1[:, 0], c_sem[:, 0].round().to(s1.dtype), s1)
+        # frame 2: the canvas translated by the motion: out(x) = canvas(x - motion)
+        src = grid - motion.view(b, 2, 1, 1)
+        w_mask = sample_at(c_mask, src, padding="zeros")
+        w_img = sample_at(c_img, src, padding="zeros")  # premultiplied by the mask
+        w_sem = sample_at(c_sem, src, mode="nearest", padding="zeros")
+        m2 = w_mask >= 0.5
+        img2 = torch.where(m2, w_img / w_mask.clamp(min=1e-6), img2).clamp(0, 1)
+        s2 = torch.where(m2[:, 0], w_sem[:, 0].round().to(s2.dtype), s2)
+        target = torch.where(m1, motion.view(b, 2, 1, 1).expand(b, 2, h, w), target)
+        objects = torch.maximum(objects, m1.float())
+        objects2 = torch.maximum(objects2, m2.float())
+    if cfg.loss_on_new_occ_only:
+        # frame-1 background pixels whose correspondence is now covered by a pasted object
+        covered = warp(objects2, target, padding="zeros")
+        new_occ = (covered > 0.5).float() * (1 - objects) * noc
+        valid = torch.maximum(torch.maximum(objects, new_occ), extra)
+    else:
+        valid = torch.maximum(torch.maximum(noc, objects), extra)
+    return {"img1": img1, "img2": img2, "sem1": s1, "sem2": s2, "flow": target,
+            "valid": valid, "objects": objects}
+
