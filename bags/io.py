@@ -86,6 +86,17 @@ class BagMessage:
     msg: Any | None
 
 
+@dataclass(frozen=True)
+class CopySpec:
+    """What a writer needs to copy one topic of a bag (see `BagReader.copy_spec`)."""
+
+    msgtype: str
+    msgdef: str
+    digest: str
+    qos: list[Any]
+    to_cdr: Any  # None, or a function raw bytes -> CDR bytes (ROS 1 sources)
+
+
 def _resolve_bag_path(path: str | Path) -> Path:
     """Accept a rosbag2 directory, its .mcap/.db3 file, or a ROS 1 .bag file."""
     p = Path(path)
@@ -205,13 +216,27 @@ class BagReader:
                 f"{self.path}: topic {topic} has type {topics[topic]}, expected {msgtype}"
             )
 
-    def connection_info(self, topic: str) -> tuple[str, str, str, Any]:
-        """(msgtype, message definition text, type hash, offered QoS) of `topic`,
-        used to copy a topic into another bag byte for byte."""
+    def copy_spec(self, topic: str) -> CopySpec:
+        """How to copy `topic` into a rosbag2 bag unchanged: its type, ROS 2 message
+        definition and hash, QoS, and a converter of raw data to CDR (ROS 1 bags)."""
         for c in self._r.connections:
-            if c.topic == topic:
-                qos = getattr(c.ext, "offered_qos_profiles", ())
-                return c.msgtype, c.msgdef.data, c.digest, qos
+            if c.topic != topic:
+                continue
+            ts = self._r.typestore
+            qos = list(getattr(c.ext, "offered_qos_profiles", None) or ())
+            try:
+                if self._r.is2 and c.msgdef.data and c.digest:
+                    return CopySpec(c.msgtype, c.msgdef.data, c.digest, qos, None)
+                msgdef, _ = ts.generate_msgdef(c.msgtype, ros_version=2)
+                digest = ts.hash_rihs01(c.msgtype)
+            except Exception as exc:
+                raise BagError(
+                    f"{self.path}: topic {topic}: cannot copy type {c.msgtype}: {_one_line(exc)}"
+                ) from None
+            convert = None
+            if not self._r.is2:
+                convert = lambda raw, t=c.msgtype, s=ts: s.ros1_to_cdr(raw, t)  # noqa: E731
+            return CopySpec(c.msgtype, msgdef, digest, qos, convert)
         raise BagError(f"{self.path}: topic {topic} not in bag")
 
     # -- messages -----------------------------------------------------------------
@@ -366,6 +391,7 @@ class BagWriter:
         self._tmpdir: Path | None = None
         self._conns: dict[str, Any] = {}
         self._custom: dict[str, str] = {}
+        self._files: dict[str, str] = {}
         if self.path.exists() and not overwrite:
             raise BagError(f"{self.path}: output exists already (remove it or pass --force)")
 
@@ -401,6 +427,8 @@ class BagWriter:
                 self._writer.set_custom_data(key, value)
             self._writer.close()
             assert self._tmpdir is not None
+            for name, text in self._files.items():
+                (self._tmpdir / self.path.name / name).write_text(text)
             if self.path.exists():
                 if not self.overwrite:
                     raise BagError(f"{self.path}: output appeared while writing; not replacing")
@@ -465,6 +493,19 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot add topic {topic}: {_one_line(exc)}") from None
         self._conns[topic] = conn
         return conn
+
+    def copy(self, spec: CopySpec, topic: str, raw: bytes, log_time_ns: int) -> None:
+        """Copy one raw message of a topic described by `spec` (from `copy_spec`)."""
+        data = raw if spec.to_cdr is None else spec.to_cdr(raw)
+        self.write_raw(topic, spec.msgtype, data, log_time_ns, msgdef=spec.msgdef,
+                       digest=spec.digest, qos=spec.qos)
+
+    def add_file(self, name: str, text: str) -> None:
+        """Store a side file (e.g. metrics JSON) inside the bag directory; it appears
+        together with the bag when the writer finishes."""
+        if "/" in name or name in ("", ".", "..", "metadata.yaml"):
+            raise BagError(f"bad side-file name {name!r}")
+        self._files[name] = text
 
     def set_metadata(self, key: str, value: str) -> None:
         """A key/value pair stored in metadata.yaml's custom_data."""

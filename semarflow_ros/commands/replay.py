@@ -1,0 +1,92 @@
+"""Run the flow model over a recorded bag (MCAP / sqlite3 rosbag2, or ROS 1) and write
+the results to a new bag.
+
+Images and semantic maps are paired by header stamp exactly as the live node pairs them;
+each synchronized frame is compared with the previous one, and the outputs
+
+  /semarflow/flow (32FC2)  /semarflow/flow_color (rgb8)  /semarflow/motion_boundary (mono8)
+  /semarflow/occlusion (mono8, with --occlusion)
+
+carry the current frame's header and the input image's bag time. With --copy-input the
+input topics are copied too, so the output plays back as one recording. If the bag has
+/ground_truth/flow, EPE / Fl against it are printed and stored in OUT_BAG/semarflow_metrics.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW (e.g. 256x832), got {text!r}") from None
+    return h, w
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("in_bag", type=Path, help="input bag (rosbag2 directory or ROS 1 .bag)")
+    parser.add_argument("out_bag", type=Path, help="output bag directory (must not exist)")
+    parser.add_argument("--image-topic", default="/camera/image_raw")
+    parser.add_argument("--semantic-topic", default="/camera/semantic")
+    parser.add_argument("--gt-topic", default="/ground_truth/flow",
+                        help="ground-truth flow topic used for EPE / Fl when present")
+    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
+                        help="label ids in the semantic topic (Cityscapes trainIds or labelIds)")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="model checkpoint (default: the bundled model)")
+    parser.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
+    parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"))
+    parser.add_argument("--input-size", type=_size, default=None, metavar="HxW",
+                        help="network input size, multiples of 64 (default: the estimator's)")
+    parser.add_argument("--copy-input", action="store_true",
+                        help="copy every input topic into the output bag")
+    parser.add_argument("--occlusion", action="store_true",
+                        help="also write /semarflow/occlusion (needs a backward pass)")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    parser.add_argument("--start", type=float, default=None, metavar="S",
+                        help="start S seconds after the beginning of the bag")
+    parser.add_argument("--end", type=float, default=None, metavar="S",
+                        help="stop S seconds after the beginning of the bag")
+    parser.add_argument("--sync-tolerance", type=float, default=0.02, metavar="S",
+                        help="largest image/semantic stamp difference paired (seconds)")
+    parser.add_argument("--max-frame-gap", type=float, default=1.0, metavar="S",
+                        help="do not pair frames further apart than this (seconds)")
+    parser.add_argument("--force", action="store_true", help="replace OUT_BAG if it exists")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from bags.replay import replay_bag
+
+    torch.set_num_threads(max(1, min(torch.get_num_threads(), 8)))
+    summary = replay_bag(
+        args.in_bag,
+        args.out_bag,
+        checkpoint=args.checkpoint,
+        device=args.device,
+        precision=args.precision,
+        input_size=args.input_size,
+        image_topic=args.image_topic,
+        semantic_topic=args.semantic_topic,
+        gt_topic=args.gt_topic,
+        semantic_format=args.semantic_format,
+        storage=args.storage,
+        copy_input=args.copy_input,
+        occlusion=args.occlusion,
+        start_s=args.start,
+        end_s=args.end,
+        sync_tolerance_s=args.sync_tolerance,
+        max_frame_gap_s=args.max_frame_gap,
+        overwrite=args.force,
+        progress=not args.no_progress,
+    )
+    for line in summary.lines():
+        print(line)
+    return 0

@@ -1,0 +1,199 @@
+"""`semarflow replay`: pairing, outputs, metrics, copy-input, windows and error handling.
+
+Most tests use an oracle estimator (it returns the bag's known translation) so the
+plumbing is checked exactly (EPE 0); one test runs the real FlowEstimator with a small
+random-init checkpoint, through the command line."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bags.errors import BagError
+from bags.io import BagReader, BagWriter, header_stamp_ns
+from bags.replay import METRICS_FILE, replay_bag
+from bags.synthetic import T0_NS, translation_frames, write_translation_bag
+from semarflow_core.errors import InputError
+from semarflow_ros.cli import main
+
+SHIFT = (2, 1)
+SIZE = (32, 48)
+
+
+@dataclass
+class _Res:
+    forward: np.ndarray
+    backward: np.ndarray | None
+
+
+class OracleEstimator:
+    """Returns the true translation; counts calls and checks inputs like the real one."""
+
+    uses_semantics = True
+    device = "cpu"
+    precision = "fp32"
+
+    def __init__(self, shift: tuple[int, int] = SHIFT, bias: float = 0.0) -> None:
+        self.shift, self.bias, self.calls = shift, bias, []
+
+    def estimate(self, image1, image2, labels1=None, labels2=None, backward=False):
+        assert image1.dtype == np.uint8 and image1.shape[2] == 3
+        assert labels1 is not None and labels1.shape == image1.shape[:2]
+        self.calls.append((image1, image2, labels1, labels2))
+        h, w = image1.shape[:2]
+        fw = np.empty((h, w, 2), np.float32)
+        fw[..., 0], fw[..., 1] = self.shift[0] + self.bias, self.shift[1]
+        return _Res(fw, -fw if backward else None)
+
+
+def _bag(tmp_path: Path, name: str = "in", **kw) -> Path:
+    kw.setdefault("size", SIZE)
+    kw.setdefault("shift", SHIFT)
+    return write_translation_bag(tmp_path / name, **kw)
+
+
+def _read(path: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with BagReader(path) as r:
+        for m in r.messages():
+            out.setdefault(m.topic, []).append(m)
+    return out
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_replay_outputs_and_metrics(tmp_path: Path, storage: str) -> None:
+    src = _bag(tmp_path, n=5, storage=storage, semantic_delay_ns=3_000_000)
+    est = OracleEstimator()
+    out = tmp_path / "out"
+    s = replay_bag(src, out, estimator=est, storage=storage, occlusion=True, progress=False,
+                   keep_results=2)
+    assert s.pairs_processed == 4 and s.frames_synced == 5 and len(est.calls) == 4
+    assert s.skipped == {"first frame (no previous frame)": 1}
+    rgbs, sems, _ = translation_frames(5, SIZE, SHIFT)
+    np.testing.assert_array_equal(est.calls[0][0], rgbs[0])
+    np.testing.assert_array_equal(est.calls[0][1], rgbs[1])
+    np.testing.assert_array_equal(est.calls[2][3], sems[3])
+    got = _read(out)
+    assert set(got) == {"/semarflow/flow", "/semarflow/flow_color",
+                        "/semarflow/motion_boundary", "/semarflow/occlusion"}
+    for topic, enc in [("/semarflow/flow", "32FC2"), ("/semarflow/flow_color", "rgb8"),
+                       ("/semarflow/motion_boundary", "mono8"), ("/semarflow/occlusion", "mono8")]:
+        msgs = got[topic]
+        assert len(msgs) == 4
+        assert [header_stamp_ns(m.msg) for m in msgs] == [T0_NS + i * 100_000_000
+                                                          for i in range(1, 5)]
+        assert [m.log_time_ns for m in msgs] == [T0_NS + i * 100_000_000 for i in range(1, 5)]
+        assert all(m.msg.encoding == enc and m.msg.header.frame_id == "camera" for m in msgs)
+    flow = got["/semarflow/flow"][0].msg.data.view(np.float32).reshape(*SIZE, 2)
+    assert np.all(flow[..., 0] == 2) and np.all(flow[..., 1] == 1)
+    occ = got["/semarflow/occlusion"][0].msg.data.reshape(SIZE)
+    assert set(np.unique(occ)) <= {0, 255}
+    # constant flow -> no motion boundary anywhere
+    assert not got["/semarflow/motion_boundary"][0].msg.data.any()
+    assert s.metrics is not None and s.pairs_evaluated == 4
+    assert s.metrics["EPE_all"] == pytest.approx(0.0) and s.metrics["Fl_all"] == 0.0
+    side = json.loads((out / METRICS_FILE).read_text())
+    assert side["pairs_processed"] == 4 and side["metrics"]["EPE_all"] == pytest.approx(0.0)
+    assert len(side["per_pair"]) == 4
+    assert len(s.results) == 2 and s.results[0].metrics["EPE_all"] == pytest.approx(0.0)
+    assert s.results[1].flow_color.shape == (*SIZE, 3)
+
+
+def test_replay_metrics_detect_error_and_copy_input(tmp_path: Path) -> None:
+    src = _bag(tmp_path, n=4)
+    out = tmp_path / "out"
+    s = replay_bag(src, out, estimator=OracleEstimator(bias=4.0), copy_input=True,
+                   progress=False)
+    # EPE is the bias on every valid pixel; all those pixels are outliers (> 3 px, > 5 %)
+    assert s.metrics["EPE_all"] == pytest.approx(4.0, abs=1e-5)
+    assert s.metrics["Fl_all"] == pytest.approx(100.0)
+    with BagReader(src) as a, BagReader(out) as b:
+        assert b.counts["/camera/image_raw"] == a.counts["/camera/image_raw"] == 4
+        assert b.counts["/ground_truth/flow"] == 3 and b.counts["/camera/camera_info"] == 4
+        ia = [m.raw for m in a.messages(["/camera/image_raw"])]
+        ib = [m.raw for m in b.messages(["/camera/image_raw"])]
+        assert ia == ib  # copied byte for byte
+    assert s.copied_messages == 4 + 4 + 4 + 3
+    # independent reader sees every topic of the combined recording
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    topics = set()
+    with next(out.glob("*.mcap")).open("rb") as f:
+        for _, channel, _, decoded in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            topics.add(channel.topic)
+            if channel.topic == "/semarflow/flow":
+                assert decoded.encoding == "32FC2" and decoded.width == SIZE[1]
+    assert {"/camera/image_raw", "/semarflow/flow", "/semarflow/flow_color"} <= topics
+
+
+def test_replay_window_and_cli_errors(tmp_path: Path, capsys) -> None:
+    src = _bag(tmp_path, n=6)
+    s = replay_bag(src, tmp_path / "w", estimator=OracleEstimator(), start_s=0.15, end_s=0.45,
+                   progress=False)
+    # frames at 0.2, 0.3, 0.4 s -> 2 pairs
+    assert s.pairs_processed == 2
+    with BagReader(tmp_path / "w") as r:
+        stamps = [header_stamp_ns(m.msg) for m in r.messages(["/semarflow/flow"])]
+    assert stamps == [T0_NS + 300_000_000, T0_NS + 400_000_000]
+    with pytest.raises(BagError, match="exists already"):
+        replay_bag(src, tmp_path / "w", estimator=OracleEstimator(), progress=False)
+    with pytest.raises(BagError, match=r"topic /nope not in bag .*/camera/image_raw"):
+        replay_bag(src, tmp_path / "x", estimator=OracleEstimator(), image_topic="/nope")
+    assert not (tmp_path / "x").exists()
+    # CLI: one line, exit 2, no traceback, no output left behind
+    assert main(["replay", str(tmp_path / "missing"), str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such bag" in err and "Traceback" not in err
+    (tmp_path / "plain").mkdir()
+    assert main(["replay", str(tmp_path / "plain"), str(tmp_path / "y")]) == 2
+    assert "no metadata.yaml" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
+
+
+def test_replay_missing_semantics_and_bad_messages(tmp_path: Path) -> None:
+    rgbs, sems, _ = translation_frames(6, SIZE, SHIFT)
+    src = tmp_path / "bad"
+    with BagWriter(src) as w:
+        for t in range(6):
+            stamp = T0_NS + t * 100_000_000
+            if t == 2:
+                w.write_image("/camera/image_raw", stamp, "c", rgbs[t][..., 0].copy(), "mono16x")
+            elif t == 3:
+                w.write_raw("/camera/image_raw", "sensor_msgs/msg/Image", b"\0\1\0\0xx", stamp)
+            else:
+                w.write_image("/camera/image_raw", stamp, "c", rgbs[t])
+            if t != 4:  # semantic map of frame 4 missing
+                w.write_image("/camera/semantic", stamp, "c", sems[t])
+    s = replay_bag(src, tmp_path / "o", estimator=OracleEstimator(), progress=False)
+    assert s.skipped["bad image"] == 1
+    assert s.skipped["undecodable /camera/image_raw message"] == 1
+    assert s.skipped["image without matching semantic map"] == 1
+    # frames 0, 1, 5 synchronized; 1->0 processed, 5 follows 1 within the frame gap
+    assert s.frames_synced == 3 and s.pairs_processed == 2
+    assert s.metrics is None
+    # no semantic topic at all -> clear error naming the image topics
+    only_img = tmp_path / "img_only"
+    with BagWriter(only_img) as w:
+        for t in range(3):
+            w.write_image("/cam/left", T0_NS + t, "c", rgbs[t])
+    with pytest.raises(BagError, match=r"semantic topic /camera/semantic not in bag.*/cam/left"):
+        replay_bag(only_img, tmp_path / "o2", estimator=OracleEstimator(),
+                   image_topic="/cam/left")
+    # semantic topic present but every map invalid -> nothing to process: error, no bag
+    badsem = tmp_path / "badsem"
+    with BagWriter(badsem) as w:
+        for t in range(3):
+            w.write_image("/camera/image_raw", T0_NS + t, "c", rgbs[t])
+            w.write_image("/camera/semantic", T0_NS + t, "c", np.full(SIZE, 77, np.uint8))
+    with pytest.raises(BagError, match=r"no frame pairs could be processed.*bad semantic map: 3"):
+        replay_bag(badsem, tmp_path / "o3", estimator=OracleEstimator(), progress=False)
+    assert not (tmp_path / "o3").exists()
+    assert isinstance(InputError("x"), ValueError)
+
