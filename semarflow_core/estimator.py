@@ -1,0 +1,197 @@
+"""`FlowEstimator`: uint8 RGB frames (+ label maps) at any size in, flow in input pixels out.
+
+The one inference path of the project (node, `semarflow replay`, `semarflow infer`).
+Pre-processing follows the release's test script: images resized bilinearly and label
+maps with nearest neighbour (OpenCV) to the network size, labels one-hot encoded after
+resizing, the network's output 0 resized back (bilinear, align_corners=True) with u
+scaled by W_in / W_net and v by H_in / H_net. When the input already has the network
+size nothing is resized, so the result is exactly the network's output 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from semarflow_core import labels as labels_mod
+from semarflow_core.checkpoint import Checkpoint, load_checkpoint
+from semarflow_core.errors import CheckpointError, InputError
+from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_synth.pt"
+DEVICES = ("auto", "cpu", "cuda")
+PRECISIONS = ("fp32", "bf16", "fp16")
+LABEL_FORMATS = ("trainid", "labelid")
+
+
+@dataclass
+class FlowResult:
+    """forward: H x W x 2 float32 (image1 -> image2, input pixels); backward likewise or None."""
+
+    forward: np.ndarray
+    backward: np.ndarray | None = None
+
+
+def resolve_device(device: str) -> str:
+    """'auto' -> 'cuda' when available else 'cpu'; error for an unavailable 'cuda'."""
+    if device not in DEVICES and not str(device).startswith("cuda:"):
+        raise InputError(f"device must be one of {', '.join(DEVICES)}, got {device!r}")
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"device {device!r} requested but CUDA is not available here")
+    return device
+
+
+def check_precision(precision: str, device: str) -> str:
+    if precision not in PRECISIONS:
+        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision == "fp16" and not device.startswith("cuda"):
+        raise InputError("precision fp16 needs a CUDA device; on CPU use fp32 or bf16")
+    return precision
+
+
+def check_input_size(size: tuple[int, int]) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise InputError(f"input_size must be (height, width), got {size!r}") from None
+    if h <= 0 or w <= 0 or h % SIZE_MULTIPLE or w % SIZE_MULTIPLE:
+        raise InputError(f"network input size must be positive multiples of 64, got {h}x{w}")
+    return h, w
+
+
+def autocast_context(device: str, precision: str) -> contextlib.AbstractContextManager:
+    """Mixed-precision context for `precision` (a no-op for fp32)."""
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
+    return torch.autocast(device_type=device.split(":")[0], dtype=dtype)
+
+
+class FlowEstimator:
+    """Load a checkpoint once; estimate flow for frame pairs of any size.
+
+    checkpoint: path, a loaded `Checkpoint`, or None for DEFAULT_CHECKPOINT.
+    device: auto | cpu | cuda; precision: fp32 | bf16 | fp16 (fp16 on CUDA only);
+    input_size: network (height, width), multiples of 64; label_format: trainid | labelid.
+    """
+
+    def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
+                 precision: str = "fp32", input_size: tuple[int, int] = (256, 832),
+                 label_format: str = "trainid") -> None:
+        self.device = resolve_device(device)
+        self.precision = check_precision(precision, self.device)
+        self.input_size = check_input_size(input_size)
+        if label_format not in LABEL_FORMATS:
+            raise InputError(f"label_format must be trainid or labelid, got {label_format!r}")
+        self.label_format = label_format
+        if checkpoint is None:
+            if not DEFAULT_CHECKPOINT.exists():
+                raise CheckpointError(
+                    f"the default checkpoint {DEFAULT_CHECKPOINT} is not installed; pass a "
+                    "checkpoint explicitly (train one with `semarflow train` or convert a "
+                    "released one with `semarflow import-official`)")
+            checkpoint = DEFAULT_CHECKPOINT
+        ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        self.checkpoint = ckpt
+        self.config = ckpt.config
+        model = ckpt.build_model().to(self.device)
+        if self.device == "cpu":
+            model = model.to(memory_format=torch.channels_last)
+        self.model: SemARFlow = model.eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+
+    @property
+    def uses_semantics(self) -> bool:
+        return self.config.uses_semantics
+
+    # ------------------------------------------------------------------ validation
+    @staticmethod
+    def _check_image(img: np.ndarray, name: str) -> np.ndarray:
+        if not isinstance(img, np.ndarray):
+            raise InputError(f"{name} must be a numpy array, got {type(img).__name__}")
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+            raise InputError(f"{name} must be H x W x 3 uint8 RGB, got {img.shape} {img.dtype}")
+        if img.shape[0] < 2 or img.shape[1] < 2:
+            raise InputError(f"{name} is too small: {img.shape[0]}x{img.shape[1]}")
+        return img
+
+    def _check_labels(self, lab: np.ndarray, shape: tuple[int, int], name: str) -> np.ndarray:
+        if not isinstance(lab, np.ndarray):
+            raise InputError(f"{name} must be a numpy array, got {type(lab).__name__}")
+        if lab.ndim == 3 and lab.shape[2] == 1:
+            lab = lab[..., 0]
+        if lab.ndim != 2 or lab.shape != shape:
+            raise InputError(f"{name} must be an H x W label map of the image size {shape}, "
+                             f"got shape {lab.shape}")
+        if lab.dtype not in (np.uint8, np.uint16):
+            raise InputError(f"{name} must be uint8 or uint16, got {lab.dtype}")
+        if self.label_format == "labelid":
+            return labels_mod.labelid_to_trainid(lab)
+        try:
+            return labels_mod.check_trainids(lab)
+        except InputError as exc:
+            raise InputError(f"{name}: {exc}") from None
+
+    # ------------------------------------------------------------------ pipeline
+    def _image_tensor(self, img: np.ndarray) -> torch.Tensor:
+        h, w = self.input_size
+        if img.shape[:2] != (h, w):
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
+        t = torch.from_numpy(np.ascontiguousarray(img)).to(self.device)
+        return t.permute(2, 0, 1).unsqueeze(0).float().div_(255.0)
+
+    def _label_tensor(self, lab: np.ndarray) -> torch.Tensor:
+        h, w = self.input_size
+        if lab.shape != (h, w):
+            lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+        return one_hot_labels(torch.from_numpy(np.ascontiguousarray(lab)).to(self.device)[None])
+
+    def _to_input_pixels(self, flow: torch.Tensor, shape: tuple[int, int]) -> np.ndarray:
+        """B x 2 x h x w network flow -> H x W x 2 float32 numpy in input pixels."""
+        flow = flow.float()
+        h_in, w_in = shape
+        h, w = flow.shape[-2:]
+        if (h_in, w_in) != (h, w):
+            flow = F.interpolate(flow, (h_in, w_in), mode="bilinear", align_corners=True)
+            scale = torch.tensor([w_in / w, h_in / h], device=flow.device).view(1, 2, 1, 1)
+            flow = flow * scale
+        return flow[0].permute(1, 2, 0).contiguous().cpu().numpy()
+
+    def estimate(self, image1: np.ndarray, image2: np.ndarray, labels1: np.ndarray | None = None,
+                 labels2: np.ndarray | None = None, backward: bool = False) -> FlowResult:
+        """Flow image1 -> image2 (and image2 -> image1 if `backward`), see class docstring."""
+        self._check_image(image1, "image1")
+        self._check_image(image2, "image2")
+        if image1.shape != image2.shape:
+            raise InputError(f"image1 and image2 differ in size: {image1.shape} vs {image2.shape}")
+        shape = image1.shape[:2]
+        if self.uses_semantics and (labels1 is None or labels2 is None):
+            raise InputError(f"the {self.config.name} model needs labels1 and labels2 "
+                             "(semantic maps)")
+        with torch.inference_mode():
+            img1, img2 = self._image_tensor(image1), self._image_tensor(image2)
+            sem1 = sem2 = None
+            if self.uses_semantics:
+                lab1 = self._check_labels(labels1, shape, "labels1")
+                lab2 = self._check_labels(labels2, shape, "labels2")
+                sem1, sem2 = self._label_tensor(lab1), self._label_tensor(lab2)
+            if self.device == "cpu":
+                img1, img2 = (t.contiguous(memory_format=torch.channels_last) for t in (img1, img2))
+                if sem1 is not None:
+                    sem1, sem2 = (t.contiguous(memory_format=torch.channels_last)
+                                  for t in (sem1, sem2))
+            with autocast_context(self.device, self.precision):
+                out = self.model(img1, img2, sem1, sem2, with_backward=backward,
+                                 finest_only=True)
+            fw = self._to_input_pixels(out["flows_fw"][0], shape)
+            bw = self._to_input_pixels(out["flows_bw"][0], shape) if backward else None
+        return FlowResult(fw, bw)
