@@ -197,3 +197,24 @@ def test_replay_missing_semantics_and_bad_messages(tmp_path: Path) -> None:
     assert not (tmp_path / "o3").exists()
     assert isinstance(InputError("x"), ValueError)
 
+
+
+def test_replay_real_model_cli(tmp_path: Path, capsys) -> None:
+    from semarflow_core.checkpoint import save_checkpoint
+    from semarflow_core.model import ModelConfig, build_model
+
+    cfg = ModelConfig.final()
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, cfg, build_model(cfg).state_dict(), {})
+    src = _bag(tmp_path, n=3, size=(40, 72))
+    out = tmp_path / "out"
+    rc = main(["replay", str(src), str(out), "--checkpoint", str(ckpt), "--input-size", "64x128",
+               "--device", "cpu", "--no-progress", "--storage", "sqlite3"])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    assert "pairs processed: 2" in printed and "EPE" in printed
+    got = _read(out)
+    flows = [m.msg.data.view(np.float32).reshape(40, 72, 2) for m in got["/semarflow/flow"]]
+    assert len(flows) == 2 and all(np.isfinite(f).all() for f in flows)
+    side = json.loads((out / METRICS_FILE).read_text())
+    assert side["pairs_evaluated"] == 2 and side["metrics"]["EPE_all"] > 0
