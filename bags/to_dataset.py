@@ -1,0 +1,366 @@
+"""Convert bags into the sequence layout that training reads (`semarflow bag2dataset`).
+
+One bag -> one sequence: synchronized (image, semantic map) frames, paired by header stamp
+with the same `StampSynchronizer` as the node, every `stride`-th kept; with
+`min_flow_px` a frame is dropped while the mean OpenCV DIS flow magnitude from the last
+kept frame stays below that many pixels (ego standing still gives no training signal).
+Images are written as RGB PNG, semantic maps as uint8 trainId PNG (converted from
+labelIds if the bag has those), `index.csv` with header stamps, and `meta.json` naming
+the source bags and topics plus a deterministic train/val split by sequence.
+
+Crash safety: every file is written to a temporary name and renamed; a sequence's
+`index.csv` is written only after all its frames, and `meta.json` only after all
+sequences, so nothing half-written is ever listed. A marker file
+(`.bag2dataset-progress.json`) lets a rerun with the same arguments resume: finished
+sequences are kept, frames already on disk are not rewritten.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import re
+import shutil
+import time
+from collections import Counter
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bags.errors import BagError
+from bags.io import BagReader, header_stamp_ns
+from semarflow_core.dataset_layout import SequenceLayout, frame_name
+from semarflow_core.errors import InputError
+from semarflow_core.fileutil import atomic_write
+
+MARKER = ".bag2dataset-progress.json"
+DIS_MAX_WIDTH = 320  # the static-frame test runs on images downscaled to this width
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """Settings shared by every bag of one conversion."""
+
+    image_topic: str = "/camera/image_raw"
+    semantic_topic: str = "/camera/semantic"
+    semantic_format: str = "trainid"
+    stride: int = 1
+    min_flow_px: float = 0.0
+    sync_tolerance_s: float = 0.02
+    png_compression: int = 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class SequenceResult:
+    """What one bag produced."""
+
+    bag: str
+    sequence: str
+    frames: int = 0
+    synced: int = 0
+    reused: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    elapsed_s: float = 0.0
+
+
+@dataclass
+class ConvertSummary:
+    """The whole conversion."""
+
+    out_dir: str
+    sequences: list[SequenceResult]
+    split: dict[str, list[str]]
+    elapsed_s: float = 0.0
+
+    @property
+    def frames(self) -> int:
+        return sum(s.frames for s in self.sequences)
+
+    def lines(self) -> list[str]:
+        fps = self.frames / self.elapsed_s if self.elapsed_s > 0 else 0.0
+        out = [f"wrote {self.frames} frames in {len(self.sequences)} sequence(s) to "
+               f"{self.out_dir} in {self.elapsed_s:.1f} s ({fps:.1f} frames/s); "
+               f"train: {len(self.split['train'])}, val: {len(self.split['val'])}"]
+        for s in self.sequences:
+            why = ", ".join(f"{k}: {v}" for k, v in sorted(s.skipped.items())) or "none"
+            out.append(f"  {s.sequence} <- {s.bag}: {s.frames} frames of {s.synced} "
+                       f"synchronized; dropped: {why}")
+        return out
+
+
+def sequence_names(bags: Sequence[str | Path]) -> list[str]:
+    """A file-system-safe, unique sequence name per bag (from the bag's name)."""
+    names: list[str] = []
+    for bag in bags:
+        p = Path(bag)
+        stem = p.stem if p.is_file() else p.name
+        base = re.sub(r"[^A-Za-z0-9_.-]+", "_", stem).strip("._") or "bag"
+        name, k = base, 2
+        while name in names:
+            name, k = f"{base}_{k}", k + 1
+        names.append(name)
+    return names
+
+
+def split_sequences(names: Sequence[str], val_fraction: float) -> dict[str, list[str]]:
+    """Deterministic train/val split by sequence: order by a hash of the name, the first
+    round(n * f) go to val (at least one when f > 0 and there are two or more)."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise InputError(f"--val-fraction must be in [0, 1), got {val_fraction}")
+    ranked = sorted(names, key=lambda n: hashlib.sha1(n.encode()).hexdigest())
+    n_val = round(len(names) * val_fraction)
+    if val_fraction > 0 and len(names) >= 2:
+        n_val = max(n_val, 1)
+    n_val = min(n_val, len(names) - 1) if names else 0
+    val = set(ranked[:n_val])
+    return {"train": [n for n in names if n not in val], "val": [n for n in names if n in val]}
+
+
+class StaticFilter:
+    """Mean DIS flow magnitude (in full-resolution pixels) between the last kept frame
+    and a candidate; OpenCV's ultrafast preset on a downscaled grey image."""
+
+    def __init__(self) -> None:
+        self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        self._ref: np.ndarray | None = None
+        self._scale = 1.0
+
+    def _grey(self, rgb: np.ndarray) -> np.ndarray:
+        g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        w = g.shape[1]
+        if w > DIS_MAX_WIDTH:
+            self._scale = w / DIS_MAX_WIDTH
+            h = max(8, round(g.shape[0] / self._scale))
+            g = cv2.resize(g, (DIS_MAX_WIDTH, h), interpolation=cv2.INTER_AREA)
+        else:
+            self._scale = 1.0
+        return g
+
+    def motion(self, rgb: np.ndarray) -> float | None:
+        """Mean flow magnitude from the reference frame to `rgb` (None: no reference)."""
+        g = self._grey(rgb)
+        if self._ref is None or self._ref.shape != g.shape:
+            return None
+        flow = self._dis.calc(self._ref, g, None)
+        return float(np.linalg.norm(flow, axis=2).mean() * self._scale)
+
+    def keep(self, rgb: np.ndarray) -> None:
+        self._ref = self._grey(rgb)
+
+
+def _write_png(path: Path, img: np.ndarray, compression: int) -> None:
+    with atomic_write(path) as tmp:
+        if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_PNG_COMPRESSION, compression]):
+            raise BagError(f"{path}: cannot write PNG")
+
+
+def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
+                opts: ConvertOptions) -> SequenceResult:
+    """Convert one bag into sequence `sequence` under `out_dir` (see module docstring)."""
+    from semarflow_core import image_msg
+    from semarflow_core.labels import labelid_to_trainid
+    from semarflow_core.sync import StampSynchronizer
+
+    cv2.setNumThreads(1)
+    t0 = time.perf_counter()
+    layout = SequenceLayout(out_dir)
+    res = SequenceResult(str(bag), sequence)
+    skipped: Counter[str] = Counter()
+    if layout.index_path(sequence).exists():  # finished by an earlier, interrupted run
+        res.frames = len(layout.read_index(sequence))
+        res.reused = res.frames
+        return res
+    rows: list[tuple[str, int]] = []
+    static = StaticFilter() if opts.min_flow_px > 0 else None
+    with BagReader(bag) as reader:
+        reader.require_topic(opts.image_topic)
+        if opts.semantic_topic not in reader.topics:
+            images = ", ".join(reader.image_topics()) or "none"
+            raise BagError(f"{reader.path}: semantic topic {opts.semantic_topic} not in bag "
+                           f"(image topics in this bag: {images})")
+        reader.require_topic(opts.semantic_topic)
+        sync = StampSynchronizer(opts.sync_tolerance_s, 60)
+        topics = [opts.image_topic, opts.semantic_topic]
+        for m in reader.messages(topics, decode=False):
+            where = f"{reader.path}: topic {m.topic} message {m.index}"
+            try:
+                msg = reader.decode(m.raw, m.msgtype)
+                stamp = header_stamp_ns(msg)
+                if m.topic == opts.image_topic:
+                    pairs = sync.add("image", stamp, image_msg.image_to_rgb(msg))
+                else:
+                    labels = image_msg.image_to_labels(msg, opts.semantic_format)
+                    if labels.dtype != np.uint8:
+                        labels = labels.astype(np.uint8)  # values checked above: 0..33 or 255
+                    pairs = sync.add("semantic", stamp, labels)
+            except InputError as exc:
+                what = "image" if m.topic == opts.image_topic else "semantic map"
+                skipped[f"bad {what}"] += 1
+                reader.note_skip(m.topic, f"{where}: {exc}")
+                continue
+            except Exception as exc:
+                skipped[f"undecodable {m.topic} message"] += 1
+                reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
+                continue
+            for pair in pairs:
+                res.synced += 1
+                rgb, labels = pair.image, pair.semantic
+                if labels.shape != rgb.shape[:2]:
+                    skipped["semantic map size differs from image"] += 1
+                    continue
+                if (res.synced - 1) % opts.stride:
+                    skipped["stride"] += 1
+                    continue
+                if static is not None:
+                    motion = static.motion(rgb)
+                    if motion is not None and motion < opts.min_flow_px:
+                        skipped["near-static (below --min-flow-px)"] += 1
+                        continue
+                    static.keep(rgb)
+                if opts.semantic_format == "labelid":
+                    labels = labelid_to_trainid(labels)
+                frame = frame_name(len(rows))
+                img_path = layout.image_path(sequence, frame)
+                sem_path = layout.semantic_path(sequence, frame)
+                if img_path.exists() and sem_path.exists():
+                    res.reused += 1
+                else:
+                    _write_png(img_path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                               opts.png_compression)
+                    _write_png(sem_path, labels, opts.png_compression)
+                rows.append((frame, pair.stamp_ns))
+        unmatched = sync.stats()["dropped_image"] + sync.pending("image")
+        if unmatched:
+            skipped["image without matching semantic map"] += unmatched
+    if len(rows) < 2:
+        why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no frames"
+        raise BagError(f"{bag}: fewer than 2 usable frames for a training sequence ({why})")
+    layout.write_index(sequence, rows)
+    res.frames = len(rows)
+    res.skipped = dict(skipped)
+    res.elapsed_s = time.perf_counter() - t0
+    return res
+
+
+def _convert_job(args: tuple[str, str, str, ConvertOptions]) -> SequenceResult:
+    return convert_bag(*args)
+
+
+def _prepare_out_dir(out: Path, marker_data: dict[str, Any], names: list[str],
+                     force: bool) -> None:
+    marker = out / MARKER
+    if not out.exists():
+        out.mkdir(parents=True)
+    elif not out.is_dir():
+        raise BagError(f"{out}: exists and is not a directory")
+    if not any(out.iterdir()):
+        pass
+    elif marker.exists() and not force:
+        try:
+            previous = json.loads(marker.read_text())
+        except (OSError, ValueError):
+            previous = None
+        if previous != marker_data:
+            raise BagError(
+                f"{out}: holds an interrupted conversion with other arguments; rerun with the "
+                "same arguments to resume, or pass --force to start over"
+            )
+        return  # resume
+    elif not force:
+        raise BagError(f"{out}: output directory is not empty (pass --force to overwrite)")
+    else:
+        old = set(names)
+        meta = out / "meta.json"
+        if meta.exists():
+            with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
+                old |= {str(n) for n in json.loads(meta.read_text()).get("sequences", [])}
+            meta.unlink()
+        for name in old:
+            if re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name) and (out / name).is_dir():
+                shutil.rmtree(out / name)
+    with atomic_write(marker) as tmp:
+        tmp.write_text(json.dumps(marker_data, sort_keys=True))
+
+
+def convert_bags(
+    bags: Sequence[str | Path],
+    out_dir: str | Path,
+    opts: ConvertOptions | None = None,
+    *,
+    val_fraction: float = 0.0,
+    jobs: int = 1,
+    force: bool = False,
+    progress: bool = True,
+) -> ConvertSummary:
+    """Convert `bags` (one sequence each) into the sequence layout at `out_dir`."""
+    opts = opts or ConvertOptions()
+    if not bags:
+        raise InputError("no input bags given")
+    if opts.stride < 1:
+        raise InputError(f"--stride must be >= 1, got {opts.stride}")
+    if opts.min_flow_px < 0:
+        raise InputError(f"--min-flow-px must be >= 0, got {opts.min_flow_px}")
+    if opts.semantic_format not in ("trainid", "labelid"):
+        raise InputError(f"--semantic-format must be trainid or labelid, got "
+                         f"{opts.semantic_format!r}")
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    bag_paths = [Path(b) for b in bags]
+    for b in bag_paths:  # fail early, before touching OUT_DIR, on a path that is no bag
+        BagReader(b)
+    names = sequence_names(bag_paths)
+    split = split_sequences(names, val_fraction)
+    marker_data = {"bags": [str(b.resolve()) for b in bag_paths], "options": opts.as_dict()}
+    _prepare_out_dir(out, marker_data, names, force)
+    job_args = [(str(b), str(out), n, opts) for b, n in zip(bag_paths, names)]
+    results: list[SequenceResult] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(job_args), unit="bag", desc="bag2dataset")
+    if jobs == 1 or len(job_args) == 1:
+        for a in job_args:
+            results.append(_convert_job(a))
+            if bar is not None:
+                bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(job_args))) as pool:
+            for r in pool.map(_convert_job, job_args):
+                results.append(r)
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    layout = SequenceLayout(out)
+    layout.write_meta({
+        "label_format": "trainid",
+        "sequences": names,
+        "split": split,
+        "source": {
+            "tool": "semarflow bag2dataset",
+            "image_topic": opts.image_topic,
+            "semantic_topic": opts.semantic_topic,
+            "semantic_format": opts.semantic_format,
+            "stride": opts.stride,
+            "min_flow_px": opts.min_flow_px,
+            "bags": [{"path": r.bag, "sequence": r.sequence, "frames": r.frames,
+                      "synchronized": r.synced, "dropped": r.skipped} for r in results],
+        },
+    })
+    with_marker = out / MARKER
+    if with_marker.exists():
+        os.unlink(with_marker)
+    return ConvertSummary(str(out), results, split, time.perf_counter() - t0)
