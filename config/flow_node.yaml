@@ -1,0 +1,38 @@
+# Default parameters of semarflow_ros/flow_node (ROS 2 parameter file).
+# Use: flow_node --ros-args --params-file config/flow_node.yaml
+# or the launch file: launch/flow_node.launch.py (params_file:=...).
+# Parameters marked read-only need a node restart to change.
+/**:
+  ros__parameters:
+    # Model checkpoint (.pt); empty = the bundled model (read-only)
+    checkpoint: ""
+    # Torch device: auto, cpu, cuda, cuda:N (read-only)
+    device: "auto"
+    # Inference precision (read-only)
+    precision: "fp32"
+    # Network input height in px (multiple of 64) (read-only)
+    input_height: 256
+    # Network input width in px (multiple of 64) (read-only)
+    input_width: 832
+    # Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore
+    semantic_format: "trainid"
+    # Max stamp difference (s) between an image and its semantic map
+    sync_tolerance: 0.01
+    # Max time (s) between the two frames of a pair; a larger gap resets the pair
+    max_frame_gap: 0.5
+    # Subscription depth and synchronizer buffer per topic (read-only)
+    queue_size: 10
+    # Subscription reliability: best_effort (sensor data QoS) or reliable (read-only)
+    qos_reliability: "best_effort"
+    # Publish `flow_color` (rgb8 colour-wheel rendering)
+    publish_color: true
+    # Publish `occlusion` (costs a backward flow pass per frame)
+    publish_occlusion: false
+    # Motion boundary: min local flow difference (px) over a 3x3 window
+    boundary_threshold: 1.0
+    # Motion boundary: min local flow difference relative to the flow magnitude
+    boundary_relative: 0.05
+    # Motion boundary: max distance (px) to a semantic edge of `boundary_classes`
+    boundary_semantic_radius: 3
+    # Classes gating motion boundaries: trainId names, ids, or groups (vehicles, persons, two_wheelers, poles, dynamic, sky)
+    boundary_classes: ["persons", "vehicles", "two_wheelers", "poles"]

@@ -1,0 +1,26 @@
+"""Run the ROS 2 flow node (the same program as `flow_node` / `ros2 run semarflow_ros flow_node`).
+
+ROS arguments follow `--ros-args`, e.g.
+  semarflow node --ros-args -r image:=/camera/image_raw -p input_width:=1216
+Run `flow_node --help` for the parameter list.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "Run the ROS 2 flow node (same as `ros2 run semarflow_ros flow_node`)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--ros-args` and everything after it go to ROS unchanged."""
+    parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+                        metavar="ROS_ARGS",
+                        help="ROS 2 arguments: remappings (-r), parameters (-p), --params-file")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the node; returns its exit code (0 on SIGINT/SIGTERM, 2 on bad parameters)."""
+    from semarflow_ros.flow_node import main
+
+    return main([] if args.ros_args is None else ["--ros-args", *args.ros_args])
