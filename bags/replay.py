@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections import Counter, OrderedDict
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,7 +67,8 @@ class ReplaySummary:
     output_counts: dict[str, int] = field(default_factory=dict)
     copied_messages: int = 0
     elapsed_s: float = 0.0
-    estimator_s: float = 0.0
+    model_s: float = 0.0
+    post_s: float = 0.0
     metrics: dict[str, Any] | None = None
     pairs_evaluated: int = 0
     per_pair_metrics: list[dict[str, Any]] = field(default_factory=list)
@@ -86,7 +87,8 @@ class ReplaySummary:
             f"replayed {self.in_bag} -> {self.out_bag}",
             f"pairs processed: {self.pairs_processed} (synchronized frames: "
             f"{self.frames_synced}) in {self.elapsed_s:.1f} s, {self.fps:.2f} pairs/s "
-            f"({self.device}, {self.precision}; model {self.estimator_s:.1f} s)",
+            f"({self.device}, {self.precision}; model {self.model_s:.1f} s, "
+            f"post-processing and writing {self.post_s:.1f} s on a second thread)",
         ]
         if self.skipped:
             why = ", ".join(f"{k}: {v}" for k, v in sorted(self.skipped.items()))
@@ -141,7 +143,8 @@ class _Frame:
 
 
 def _gt_valid(gt: np.ndarray) -> np.ndarray:
-    return np.isfinite(gt).all(axis=2) & (np.abs(gt) < 1e9).all(axis=2)
+    """Valid ground truth: both components finite (invalid pixels are NaN)."""
+    return np.isfinite(gt[..., 0]) & np.isfinite(gt[..., 1])
 
 
 def replay_bag(
@@ -240,26 +243,73 @@ def replay_bag(
                 "topic names"
             )
 
+        post_skipped: Counter[str] = Counter()  # counted on the output thread
+
         def evaluate(stamp: int, pred: np.ndarray, sem1: np.ndarray | None,
                      gt: np.ndarray) -> None:
             if gt.shape != pred.shape:
-                skipped["ground truth of wrong size"] += 1
+                post_skipped["ground truth of wrong size"] += 1
                 return
             valid = _gt_valid(gt)
             if not valid.any():
-                skipped["ground truth without valid pixels"] += 1
+                post_skipped["ground truth without valid pixels"] += 1
                 return
-            gt_clean = np.where(valid[..., None], gt, 0.0).astype(np.float32)
+            gt_clean = np.where(valid[..., None], gt, np.float32(0.0))
             res = metrics.evaluate_pair(pred, gt_clean, valid, semantic=sem1)
             evals.append(res)
             summary.per_pair_metrics.append(
                 {"stamp_ns": stamp, "EPE_all": res["EPE_all"], "Fl_all": res["Fl_all"]}
             )
-            for r in summary.results:
+            for r in list(summary.results):
                 if r.stamp_ns == stamp:
                     r.metrics = _plain(res)
 
-        def process(cur: _Frame, writer: BagWriter) -> None:
+        def on_gt(stamp: int, gt: np.ndarray) -> None:
+            if stamp in pred_pending:
+                flow, sem1 = pred_pending.pop(stamp)
+                evaluate(stamp, flow, sem1, gt)
+            else:
+                gt_pending[stamp] = gt
+                while len(gt_pending) > 16:
+                    gt_pending.popitem(last=False)
+
+        def post(cur: _Frame, p: _Frame, res: Any, writer: BagWriter) -> None:
+            """Everything after the model, on the output thread (overlaps the next pair)."""
+            t0 = time.perf_counter()
+            flow = res.forward
+            occ = (boundaries.occlusion_from_fb(flow, res.backward)
+                   if occlusion and res.backward is not None else None)
+            train1 = p.labels
+            if train1 is not None and semantic_format == "labelid":
+                train1 = labelid_to_trainid(train1)
+            bnd = boundaries.motion_boundaries(flow, labels=train1, **boundary_kwargs)
+            color = flow_viz.flow_to_color(flow)
+            lt, fid = cur.log_time_ns, cur.frame_id
+            writer.write_image(out_names["flow"], cur.stamp_ns, fid, flow, "32FC2", lt)
+            writer.write_image(out_names["color"], cur.stamp_ns, fid, color, "rgb8", lt)
+            writer.write_image(out_names["boundary"], cur.stamp_ns, fid,
+                               bnd.astype(np.uint8) * np.uint8(255), "mono8", lt)
+            if occ is not None:
+                writer.write_image(out_names["occlusion"], cur.stamp_ns, fid,
+                                   occ.astype(np.uint8) * np.uint8(255), "mono8", lt)
+            summary.pairs_processed += 1
+            result = PairResult(cur.stamp_ns, p.stamp_ns, p.rgb, cur.rgb, p.labels, flow,
+                                color, bnd, occ)
+            if len(summary.results) < keep_results:
+                summary.results.append(result)
+            if has_gt:
+                if cur.stamp_ns in gt_pending:
+                    evaluate(cur.stamp_ns, flow, train1, gt_pending.pop(cur.stamp_ns))
+                else:
+                    pred_pending[cur.stamp_ns] = (flow, train1)
+                    while len(pred_pending) > 16:
+                        pred_pending.popitem(last=False)
+                        post_skipped["no ground truth for pair"] += 1
+            if on_pair is not None:
+                on_pair(result)
+            summary.post_s += time.perf_counter() - t0
+
+        def process(cur: _Frame, out: _Output) -> None:
             nonlocal prev
             p, prev = prev, cur
             if p is None:
@@ -278,51 +328,16 @@ def replay_bag(
                 skipped["rejected by the estimator"] += 1
                 reader.note_skip(image_topic, f"{in_bag}: pair at {cur.stamp_ns} ns: {exc}")
                 return
-            flow = res.forward
-            occ = (boundaries.occlusion_from_fb(flow, res.backward)
-                   if occlusion and res.backward is not None else None)
-            train1 = p.labels
-            if train1 is not None and semantic_format == "labelid":
-                train1 = labelid_to_trainid(train1)
-            bnd = boundaries.motion_boundaries(flow, labels=train1, **boundary_kwargs)
-            summary.estimator_s += time.perf_counter() - t0
-            color = flow_viz.flow_to_color(flow)
-            lt, fid = cur.log_time_ns, cur.frame_id
-            writer.write_image(out_names["flow"], cur.stamp_ns, fid, flow, "32FC2", lt)
-            writer.write_image(out_names["color"], cur.stamp_ns, fid, color, "rgb8", lt)
-            writer.write_image(out_names["boundary"], cur.stamp_ns, fid,
-                               bnd.astype(np.uint8) * np.uint8(255), "mono8", lt)
-            if occ is not None:
-                writer.write_image(out_names["occlusion"], cur.stamp_ns, fid,
-                                   occ.astype(np.uint8) * np.uint8(255), "mono8", lt)
-            summary.pairs_processed += 1
-            result = PairResult(cur.stamp_ns, p.stamp_ns, p.rgb, cur.rgb, p.labels, flow,
-                                color, bnd, occ)
-            if len(summary.results) < keep_results:
-                summary.results.append(result)
-            if has_gt:
-                sem1 = train1
-                if cur.stamp_ns in gt_pending:
-                    evaluate(cur.stamp_ns, flow, sem1, gt_pending.pop(cur.stamp_ns))
-                else:
-                    pred_pending[cur.stamp_ns] = (flow, sem1)
-                    while len(pred_pending) > 16:
-                        pred_pending.popitem(last=False)
-                        skipped["no ground truth for pair"] += 1
-            if on_pair is not None:
-                on_pair(result)
+            summary.model_s += time.perf_counter() - t0
+            out.submit(post, cur, p, res, out.writer)
 
-        with BagWriter(out_bag, storage, overwrite=overwrite) as writer:
+        writer = BagWriter(out_bag, storage, overwrite=overwrite)
+        with _Output(writer) as out:
             for m in reader.messages(read_topics, start_ns=start_ns, stop_ns=stop_ns,
                                      decode=False):
                 if copy_input:
                     spec = specs[m.topic]
-                    try:
-                        writer.copy(spec, m.topic, m.raw, m.log_time_ns)
-                    except Exception as exc:
-                        raise BagError(
-                            f"{in_bag}: topic {m.topic} message {m.index}: cannot copy: {exc}"
-                        ) from None
+                    out.submit(_copy, writer, spec, m, in_bag)
                     summary.copied_messages += 1
                 if m.topic not in wanted:
                     continue
@@ -336,14 +351,7 @@ def replay_bag(
                 try:
                     stamp = header_stamp_ns(msg)
                     if m.topic == gt_topic:
-                        gt = image_msg.image_to_flow(msg)
-                        if stamp in pred_pending:
-                            flow, sem1 = pred_pending.pop(stamp)
-                            evaluate(stamp, flow, sem1, gt)
-                        else:
-                            gt_pending[stamp] = gt
-                            while len(gt_pending) > 16:
-                                gt_pending.popitem(last=False)
+                        out.submit(on_gt, stamp, image_msg.image_to_flow(msg))
                         continue
                     if m.topic == image_topic:
                         item = _Frame(stamp, m.log_time_ns, str(msg.header.frame_id),
@@ -368,10 +376,11 @@ def replay_bag(
                             continue
                         frame.labels = pair.semantic
                     summary.frames_synced += 1
-                    process(frame, writer)
+                    process(frame, out)
                     bar.update(0)
                 if m.topic == image_topic:
                     bar.update(1)
+            out.drain()
             bar.close()
             summary.elapsed_s = time.perf_counter() - t_start
             stats = sync.stats()
@@ -383,6 +392,7 @@ def replay_bag(
                 skipped["image without matching semantic map"] += pending_images
             if pred_pending and has_gt:
                 skipped["no ground truth for pair"] += len(pred_pending)
+            skipped.update(post_skipped)
             summary.skipped = dict(skipped)
             if evals:
                 summary.metrics = _plain(metrics.aggregate(evals))
@@ -399,6 +409,62 @@ def replay_bag(
             writer.set_metadata("semarflow.source_bag", str(in_bag))
             writer.set_metadata("semarflow.pairs", str(summary.pairs_processed))
     return summary
+
+
+def _copy(writer: BagWriter, spec: Any, m: Any, in_bag: Path) -> None:
+    try:
+        writer.copy(spec, m.topic, m.raw, m.log_time_ns)
+    except Exception as exc:
+        raise BagError(f"{in_bag}: topic {m.topic} message {m.index}: cannot copy: {exc}") from None
+
+
+class _Output:
+    """One background thread that owns the output bag: it opens it, runs post-processing
+    and every write in order (so the model works on the next pair meanwhile), and closes
+    or aborts it (sqlite3 connections must stay on the thread that opened them). At most
+    `depth` tasks are queued; a task's exception is re-raised at the next submit or drain."""
+
+    def __init__(self, writer: BagWriter, depth: int = 4) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.writer = writer
+        self.depth = depth
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-out")
+        self._futures: deque[Any] = deque()
+
+    def submit(self, fn: Callable[..., None], *args: Any) -> None:
+        while self._futures and (self._futures[0].done() or len(self._futures) >= self.depth):
+            self._futures.popleft().result()
+        self._futures.append(self._pool.submit(fn, *args))
+
+    def drain(self) -> None:
+        while self._futures:
+            self._futures.popleft().result()
+
+    def __enter__(self) -> _Output:
+        try:
+            self._pool.submit(self.writer.__enter__).result()
+        except BaseException:
+            self._pool.shutdown(wait=True)
+            raise
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        try:
+            if exc_type is None:
+                try:
+                    self.drain()
+                except BaseException as err:
+                    exc_type, exc, tb = type(err), err, err.__traceback__
+                    self._pool.submit(self.writer.__exit__, exc_type, exc, tb).result()
+                    raise
+            else:
+                for f in self._futures:
+                    f.cancel()
+            self._pool.submit(self.writer.__exit__, exc_type, exc, tb).result()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._futures.clear()
 
 
 def _build_estimator(checkpoint: Any, device: str, precision: str,

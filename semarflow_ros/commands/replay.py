@@ -61,6 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bags.errors import BagError
+    from bags.io import BagReader
+
+    BagReader(args.in_bag)  # a missing path or a directory that is no bag fails fast
+    if args.out_bag.exists() and not args.force:
+        raise BagError(f"{args.out_bag}: output exists already (remove it or pass --force)")
+
     import torch
 
     from bags.replay import replay_bag
