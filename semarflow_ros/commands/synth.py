@@ -1,0 +1,169 @@
+"""Render procedural driving scenes with exact ground-truth flow.
+
+Modes (one scene seed per pair / sequence; the same seed always gives the same files):
+  semarflow synth OUT_DIR --pairs N [--seed S] [--size HxW]     flow benchmark, KITTI 2015
+                                                                 layout (semarflow eval reads it)
+  semarflow synth OUT_DIR --split synth-val                     the fixed evaluation split
+                                                                 (200 pairs, 256x832)
+  semarflow synth OUT_DIR --sequences K --length L [--seed S]   training sequences (the
+                                                                 layout bag2dataset writes)
+  semarflow synth --bag OUT_BAG [--length L] [--seed S]         one sequence as a rosbag2
+                                                                 MCAP bag with ground truth
+Seeds 1000000..1999999 are reserved for evaluation; --sequences refuses them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+HELP = "Render procedural driving scenes with exact ground-truth flow"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW such as 256x832, got {text!r}") from None
+    return h, w
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out_dir", nargs="?", type=Path, metavar="OUT_DIR",
+                        help="output directory (benchmark or sequences)")
+    parser.add_argument("--pairs", type=int, default=None, metavar="N",
+                        help="benchmark: number of frame pairs (default 10; synth-val: 200)")
+    parser.add_argument("--seed", type=int, default=None, metavar="S",
+                        help="first scene seed; pair/sequence i uses seed S+i (default 0)")
+    parser.add_argument("--size", type=_size, default=None, metavar="HxW",
+                        help="image size (default 256x832)")
+    parser.add_argument("--split", choices=("synth-val",), default=None,
+                        help="write a fixed benchmark split (seeds and size are fixed)")
+    parser.add_argument("--sequences", type=int, default=None, metavar="K",
+                        help="write K training sequences instead of a benchmark")
+    parser.add_argument("--length", type=int, default=None, metavar="L",
+                        help="frames per sequence / bag (default 20)")
+    parser.add_argument("--val-fraction", type=float, default=0.0, metavar="F",
+                        help="sequences: share of sequences listed as validation in meta.json")
+    parser.add_argument("--bag", type=Path, default=None, metavar="OUT_BAG",
+                        help="write one sequence as a rosbag2 MCAP bag (10 Hz) with "
+                        "/camera/image_raw, /camera/semantic, /camera/camera_info and "
+                        "/ground_truth/flow")
+    parser.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
+                        help="exposure change + sensor noise (auto: on for --sequences, "
+                        "off for benchmarks and bags)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing output written by this tool")
+    parser.add_argument("--no-progress", action="store_true", help="no progress output")
+
+
+def _progress(enabled: bool, what: str):
+    if not enabled:
+        return None
+    start = time.monotonic()
+
+    def report(done: int, total: int) -> None:
+        if done == total or done % max(1, total // 20) == 0:
+            rate = done / max(time.monotonic() - start, 1e-9)
+            print(f"\r{what}: {done}/{total} ({rate:.2f}/s)", end="\n" if done == total else "",
+                  file=sys.stderr, flush=True)
+    return report
+
+
+def _write_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise: bool,
+               force: bool, progress) -> dict[str, int]:
+    import numpy as np
+
+    from bags.io import BagWriter
+    from training.synth import GENERATOR_VERSION, Intrinsics, render_sequence
+
+    h, w = size
+    k = Intrinsics.kitti_like(h, w)
+    frame_id = "camera"
+    with BagWriter(path, "mcap", overwrite=force) as bag:
+        bag.set_metadata("generator", GENERATOR_VERSION)
+        bag.set_metadata("seed", str(seed))
+        for item in render_sequence(seed, length, size, noise=noise, with_flow=True):
+            stamp = item["stamp_ns"]
+            bag.write_image("/camera/image_raw", stamp, frame_id, item["image"], "rgb8")
+            bag.write_camera_info("/camera/camera_info", stamp, frame_id, k.matrix(), w, h)
+            bag.write_image("/camera/semantic", stamp, frame_id, item["semantic"], "mono8")
+            if "flow" in item:
+                flow = np.where(item["valid_occ"][..., None], item["flow"], np.nan)
+                bag.write_image("/ground_truth/flow", stamp, frame_id,
+                                flow.astype(np.float32), "32FC2")
+            if progress:
+                progress(item["index"] + 1, length)
+        counts = dict(bag.counts)
+    return counts
+
+
+def run(args: argparse.Namespace) -> int:
+    from semarflow_core.errors import InputError
+    from training.synth import (
+        SPLITS,
+        check_training_seeds,
+        staged_output,
+        write_benchmark,
+        write_sequences,
+    )
+
+    if args.out_dir is None and args.bag is None:
+        raise InputError("give an OUT_DIR and/or --bag OUT_BAG")
+    if args.split and (args.seed is not None or args.size is not None):
+        raise InputError("--split fixes the seeds and the size; do not pass --seed/--size")
+    if args.split and args.sequences is not None:
+        raise InputError("--split writes a benchmark; it cannot be combined with --sequences")
+    if args.out_dir is None and (args.split or args.sequences is not None or args.pairs):
+        raise InputError("--pairs/--split/--sequences need an OUT_DIR")
+    if args.sequences is not None and args.pairs is not None:
+        raise InputError("--pairs (benchmark) and --sequences are exclusive")
+    for name in ("pairs", "sequences", "length"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise InputError(f"--{name} must be >= 1, got {value}")
+    if not 0.0 <= args.val_fraction <= 1.0:
+        raise InputError(f"--val-fraction must be in [0, 1], got {args.val_fraction}")
+    size = args.size or (256, 832)
+    seed = 0 if args.seed is None else args.seed
+    if seed < 0:
+        raise InputError(f"--seed must be >= 0, got {seed}")
+    length = args.length or 20
+    show = not args.no_progress
+
+    if args.out_dir is not None:
+        if args.sequences is not None:
+            seeds = range(seed, seed + args.sequences)
+            check_training_seeds(seeds)
+            noise = args.noise != "off"
+            with staged_output(args.out_dir, args.force) as tmp:
+                write_sequences(tmp, seeds, length, size, noise=noise,
+                                val_fraction=args.val_fraction,
+                                progress=_progress(show, "frames"))
+            print(f"wrote {args.sequences} sequences x {length} frames ({size[0]}x{size[1]}) "
+                  f"to {args.out_dir}")
+        else:
+            split = SPLITS[args.split] if args.split else None
+            if split is not None:
+                n = split.pairs if args.pairs is None else args.pairs
+                if n > split.pairs:
+                    raise InputError(f"{split.name} has {split.pairs} pairs, asked for {n}")
+                seeds, size = split.seeds[:n], split.size
+                split_name = split.name if n == split.pairs else f"{split.name}[:{n}]"
+            else:
+                n = 10 if args.pairs is None else args.pairs
+                seeds, split_name = range(seed, seed + n), None
+            noise = args.noise == "on"
+            with staged_output(args.out_dir, args.force) as tmp:
+                write_benchmark(tmp, seeds, size, noise=noise, split=split_name,
+                                progress=_progress(show, "pairs"))
+            print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
+    if args.bag is not None:
+        if args.bag.exists() and not args.force:
+            raise InputError(f"{args.bag}: exists already (pass --force to replace it)")
+        counts = _write_bag(args.bag, seed, length, size, args.noise == "on", args.force,
+                            _progress(show, "frames"))
+        print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
+    return 0

@@ -1,0 +1,40 @@
+"""Procedural driving scenes with exact ground-truth optical flow.
+
+A seeded street layout (road, lane markings, sidewalks and kerbs, buildings, walls, fences,
+vegetation, terrain, poles, signs, traffic lights, parked and moving vehicles, pedestrians,
+cyclists, sky) is ray-cast with NumPy through a KITTI-like camera; every surface carries a
+Cityscapes trainId, and the flow between frames follows from the known rigid motions.
+
+Public API::
+
+    render_pair(seed, size=(256, 832), noise=True) -> dict   # one pair + ground truth
+    render_sequence(seed, length, size, noise=False, with_flow=False) -> iterator of frames
+    training_pairs(first_seed=0, size, noise=True) -> endless iterator of pairs
+    write_benchmark(root, seeds, size), write_sequences(root, seeds, length, size)
+    SYNTH_VAL  (200 pairs, seeds 1_000_000..1_000_199, 256 x 832, no noise)
+
+See docs/synthetic_scenes.md for the scene model and the ground-truth definition.
+"""
+
+from .api import (
+    GENERATOR_VERSION,
+    RESERVED_SEEDS,
+    SPLITS,
+    SYNTH_VAL,
+    T0_NS,
+    SynthSplit,
+    check_training_seeds,
+    render_pair,
+    render_sequence,
+    training_pairs,
+)
+from .camera import CAMERA_HEIGHT, CameraPose, Intrinsics
+from .layout import generate_scene
+from .writers import staged_output, write_benchmark, write_sequences
+
+__all__ = [
+    "CAMERA_HEIGHT", "GENERATOR_VERSION", "RESERVED_SEEDS", "SPLITS", "SYNTH_VAL", "T0_NS",
+    "CameraPose", "Intrinsics", "SynthSplit", "check_training_seeds", "generate_scene",
+    "render_pair", "render_sequence", "staged_output", "training_pairs", "write_benchmark",
+    "write_sequences",
+]

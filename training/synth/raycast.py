@@ -1,0 +1,199 @@
+"""Vectorised ray casting of a PrimTable: nearest hit (depth, primitive id, face) per ray.
+
+Rays start at the camera centre; a ray is given by its pixel position (u, v), so its
+camera-frame direction is ((u - cx)/fx, (v - cy)/fy, 1) and the hit parameter t is the
+depth. Each primitive is tested only against the rays inside the screen rectangle of its
+bounding box (projected after clipping at the near plane), so the cost scales with the
+screen area objects cover, not with (pixels x primitives).
+
+Faces: box faces 0..5 = +x, -x, +y, -y, +z, -z of the primitive's own frame; 6 =
+ellipsoid; 7 = ground plane. Primitive id -1 = sky (no hit).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import CameraPose, Intrinsics
+from .scene import ELLIPSOID, PLANE, PrimTable
+
+NEAR = 0.05  # metres
+FAR = 1e4
+SKY = -1
+
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
+                    np.float64)
+_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
+                   if int(np.abs(_CORNERS[i] - _CORNERS[j]).sum()) == 2])
+
+
+@dataclass
+class Hits:
+    """Nearest hits of a set of rays (arrays of the rays' shape)."""
+
+    t: np.ndarray  # float32 depth, inf for sky
+    pid: np.ndarray  # int32 primitive id, -1 = sky
+    face: np.ndarray  # int8 face code
+
+
+def screen_rects(table: PrimTable, pose: CameraPose, k: Intrinsics) -> np.ndarray:
+    """Per primitive the pixel rectangle (umin, umax, vmin, vmax) covering its bounding
+    box (P x 4 float64); NaN rows for primitives entirely behind the near plane. The
+    ground plane (primitive 0) gets the whole image."""
+    rot = pose.rotation()
+    # world corners of each primitive's bounding box
+    loc = _CORNERS[None] * table.half[:, None, :]
+    wx = table.cos[:, None] * loc[..., 0] - table.sin[:, None] * loc[..., 1]
+    wy = table.sin[:, None] * loc[..., 0] + table.cos[:, None] * loc[..., 1]
+    world = np.stack([wx, wy, loc[..., 2]], -1) + table.center[:, None, :]
+    cam = (world - pose.origin()) @ rot  # P x 8 x 3
+    z = cam[..., 2]
+    a, b = cam[:, _EDGES[:, 0]], cam[:, _EDGES[:, 1]]  # P x 12 x 3
+    za, zb = a[..., 2], b[..., 2]
+    cross = (za - NEAR) * (zb - NEAR) < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(cross, (NEAR - za) / np.where(cross, zb - za, 1.0), 0.0)
+    clip = a + s[..., None] * (b - a)
+    pts = np.concatenate([cam, clip], axis=1)
+    ok = np.concatenate([z >= NEAR, cross], axis=1)
+    pz = np.where(ok, pts[..., 2], 1.0)
+    u = np.where(ok, k.cx + k.fx * pts[..., 0] / pz, np.nan)
+    v = np.where(ok, k.cy + k.fy * pts[..., 1] / pz, np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rects = np.stack([np.nanmin(u, 1), np.nanmax(u, 1), np.nanmin(v, 1), np.nanmax(v, 1)],
+                         1)
+    rects[table.shape == PLANE] = (-1e9, 1e9, -1e9, 1e9)
+    return rects
+
+
+def intersect(table: PrimTable, i: int, origin: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+              dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hit depth (inf = miss) and face code of primitive i for world-frame ray directions
+    (dx, dy, dz: float32 arrays of any one shape) from `origin` (world, 3)."""
+    shape = table.shape[i]
+    c, s = np.float32(table.cos[i]), np.float32(table.sin[i])
+    o = origin - table.center[i]
+    ox = np.float32(table.cos[i] * o[0] + table.sin[i] * o[1])
+    oy = np.float32(-table.sin[i] * o[0] + table.cos[i] * o[1])
+    oz = np.float32(o[2])
+    if shape == PLANE:
+        with np.errstate(divide="ignore"):
+            t = np.float32(-origin[2]) / dz
+        t[~(t > NEAR)] = np.inf
+        return t, np.full(t.shape, 7, np.int8)
+    lx = c * dx + s * dy
+    ly = c * dy - s * dx
+    hx, hy, hz = (np.float32(h) for h in table.half[i])
+    if shape == ELLIPSOID:
+        ax, ay, az = lx / hx, ly / hy, dz / hz
+        px, py, pz = ox / hx, oy / hy, oz / hz
+        qa = ax * ax + ay * ay + az * az
+        qb = ax * px + ay * py + az * pz
+        qc = np.float32(px * px + py * py + pz * pz - 1.0)
+        disc = qb * qb - qa * qc
+        with np.errstate(invalid="ignore"):
+            t = (-qb - np.sqrt(disc)) / qa
+        t[~((disc >= 0) & (t > NEAR))] = np.inf
+        return t, np.full(t.shape, 6, np.int8)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / dz
+        t0, t1 = (-hx - ox) * ix, (hx - ox) * ix
+        nx, fx = np.minimum(t0, t1), np.maximum(t0, t1)
+        t0, t1 = (-hy - oy) * iy, (hy - oy) * iy
+        ny, fy = np.minimum(t0, t1), np.maximum(t0, t1)
+        t0, t1 = (-hz - oz) * iz, (hz - oz) * iz
+        nz, fz = np.minimum(t0, t1), np.maximum(t0, t1)
+    tn = np.maximum(np.maximum(nx, ny), nz)
+    tf = np.minimum(np.minimum(fx, fy), fz)
+    hit = (tn <= tf) & (tn > NEAR)
+    t = np.where(hit, tn, np.float32(np.inf))
+    # entering face: axis of the largest near distance; normal opposite to the ray
+    face = np.where(tn == nx, np.where(lx > 0, 1, 0),
+                    np.where(tn == ny, np.where(ly > 0, 3, 2), np.where(dz > 0, 5, 4)))
+    return t, face.astype(np.int8)
+
+
+def world_dirs(pose: CameraPose, k: Intrinsics, u: np.ndarray, v: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World-frame directions (z_cam = 1 scaling) of the rays through pixels (u, v)."""
+    r = pose.rotation().astype(np.float32)
+    xc = ((u - k.cx) / k.fx).astype(np.float32)
+    yc = ((v - k.cy) / k.fy).astype(np.float32)
+    return (r[0, 0] * xc + r[0, 1] * yc + r[0, 2], r[1, 0] * xc + r[1, 1] * yc + r[1, 2],
+            r[2, 0] * xc + r[2, 1] * yc + r[2, 2])
+
+
+def cast_grid(table: PrimTable, pose: CameraPose, k: Intrinsics) -> Hits:
+    """Nearest hits of the rays through all pixel centres (H x W arrays)."""
+    h, w = k.height, k.width
+    r = pose.rotation().astype(np.float32)
+    xs = ((np.arange(w) - k.cx) / k.fx).astype(np.float32)
+    ys = ((np.arange(h) - k.cy) / k.fy).astype(np.float32)
+    origin = pose.origin()
+    zbuf = np.full((h, w), np.inf, np.float32)
+    pid = np.full((h, w), SKY, np.int32)
+    face = np.zeros((h, w), np.int8)
+    rects = screen_rects(table, pose, k)
+    for i in range(len(table)):
+        umin, umax, vmin, vmax = rects[i]
+        if not np.isfinite(umin) and table.shape[i] != PLANE:
+            continue
+        u0, u1 = max(0, int(np.floor(umin))), min(w, int(np.ceil(umax)) + 1)
+        v0, v1 = max(0, int(np.floor(vmin))), min(h, int(np.ceil(vmax)) + 1)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        xb, yb = xs[None, u0:u1], ys[v0:v1, None]
+        dx = r[0, 0] * xb + (r[0, 1] * yb + r[0, 2])
+        dy = r[1, 0] * xb + (r[1, 1] * yb + r[1, 2])
+        dz = r[2, 0] * xb + (r[2, 1] * yb + r[2, 2])
+        t, f = intersect(table, i, origin, dx, dy, dz)
+        zb = zbuf[v0:v1, u0:u1]
+        closer = t < zb
+        zb[closer] = t[closer]
+        pid[v0:v1, u0:u1][closer] = i
+        face[v0:v1, u0:u1][closer] = f[closer]
+    return Hits(zbuf, pid, face)
+
+
+def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray,
+                v: np.ndarray) -> Hits:
+    """Nearest hits of rays through arbitrary (sub-)pixel positions (1-D arrays u, v)."""
+    n = u.shape[0]
+    order = np.argsort(v, kind="stable")
+    us, vs = u[order], v[order]
+    dx, dy, dz = world_dirs(pose, k, us, vs)
+    origin = pose.origin()
+    zbuf = np.full(n, np.inf, np.float32)
+    pid = np.full(n, SKY, np.int32)
+    face = np.zeros(n, np.int8)
+    rects = screen_rects(table, pose, k)
+    for i in range(len(table)):
+        umin, umax, vmin, vmax = rects[i]
+        if table.shape[i] == PLANE:
+            t, f = intersect(table, i, origin, dx, dy, dz)
+            idx = np.arange(n)
+        else:
+            if not np.isfinite(umin):
+                continue
+            a, b = np.searchsorted(vs, [vmin - 1.0, vmax + 1.0])
+            if a >= b:
+                continue
+            inside = (us[a:b] >= umin - 1.0) & (us[a:b] <= umax + 1.0)
+            if not inside.any():
+                continue
+            idx = np.flatnonzero(inside) + a
+            t, f = intersect(table, i, origin, dx[idx], dy[idx], dz[idx])
+        closer = t < zbuf[idx]
+        ci = idx[closer]
+        zbuf[ci] = t[closer]
+        pid[ci] = i
+        face[ci] = f[closer]
+    out_t = np.empty_like(zbuf)
+    out_p = np.empty_like(pid)
+    out_f = np.empty_like(face)
+    out_t[order], out_p[order], out_f[order] = zbuf, pid, face
+    return Hits(out_t, out_p, out_f)

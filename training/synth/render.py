@@ -1,0 +1,288 @@
+"""Frame rendering (shading, edge supersampling, sensor model) and exact ground-truth flow.
+
+A frame is rendered with one ray per pixel centre; pixels on an object or face boundary
+(where the primitive, face or class changes between neighbours) are re-rendered with 2 x 2
+sub-pixel rays and averaged. Surface interiors are anti-aliased by the footprint-filtered
+textures. Semantic maps are the classes of the pixel-centre rays.
+
+Ground truth (`flow_between`): the 3-D point seen at each pixel centre of frame 1 is moved
+with its object's rigid motion and projected into frame 2. `valid_occ` = every non-sky
+pixel whose moved point is in front of camera 2; `valid_noc` = also inside frame 2 and
+not hidden there: a ray cast in frame 2 through the exact sub-pixel target must first hit
+the surface at the point's own depth (within 0.1 % + 1 mm), which is an exact visibility
+test, not a depth-map comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import scene as sc
+from . import textures as tx
+from .camera import CameraPose, Intrinsics
+from .raycast import NEAR, Hits, cast_grid, cast_points, world_dirs
+
+F32 = np.float32
+SKY_TRAIN_ID = 10
+_FACE_N = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],
+                    [0, 0, 1], [0, 0, 1]], F32)
+_SUBPIXEL = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
+VIS_REL_TOL = 1e-3
+VIS_ABS_TOL = 1e-3
+
+
+@dataclass
+class Frame:
+    """One rendered frame: linear RGB in [0, 1] (H x W x 3 float32), trainIds, the
+    pixel-centre hits, and the primitive table and camera pose it was rendered with."""
+
+    rgb: np.ndarray
+    semantic: np.ndarray
+    hits: Hits
+    table: sc.PrimTable
+    pose: CameraPose
+    time: float
+    edge_fraction: float
+
+
+def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarray,
+              sun: np.ndarray) -> np.ndarray:
+    """Whether points (world) see the sun blocked by a shadow-casting primitive."""
+    out = np.zeros(px.shape, bool)
+    casters = np.flatnonzero(table.shadow)
+    if len(casters) == 0 or px.size == 0 or sun[2] <= 0.05:
+        return out
+    order = np.argsort(py, kind="stable")
+    ys = py[order]
+    shift = sun[:2] / sun[2]
+    for i in casters:
+        c, s = table.cos[i], table.sin[i]
+        hx, hy, hz = table.half[i]
+        cx, cy, cz = table.center[i]
+        rad = abs(c) * hx + abs(s) * hy if table.shape[i] == sc.BOX else max(hx, hy)
+        top = cz + hz
+        # the shadow lies between the footprint and the footprint shifted away from the sun
+        ylo = min(cy - rad, cy - rad - shift[1] * top)
+        yhi = max(cy + rad, cy + rad - shift[1] * top)
+        xlo = min(cx - rad, cx - rad - shift[0] * top)
+        xhi = max(cx + rad, cx + rad - shift[0] * top)
+        a, b = np.searchsorted(ys, [ylo, yhi])
+        if a >= b:
+            continue
+        cand = order[a:b]
+        cand = cand[(px[cand] >= xlo) & (px[cand] <= xhi)]
+        if cand.size == 0:
+            continue
+        ox, oy, oz = px[cand] - cx, py[cand] - cy, pz[cand] - cz
+        lx, ly = c * ox + s * oy, -s * ox + c * oy
+        dlx, dly, dlz = c * sun[0] + s * sun[1], -s * sun[0] + c * sun[1], sun[2]
+        if table.shape[i] == sc.ELLIPSOID:
+            ax, ay, az = dlx / hx, dly / hy, dlz / hz
+            qx, qy, qz = lx / hx, ly / hy, oz / hz
+            qa = ax * ax + ay * ay + az * az
+            qb = ax * qx + ay * qy + az * qz
+            qc = qx * qx + qy * qy + qz * qz - 1.0
+            hit = (qb * qb - qa * qc >= 0) & (qb < 0)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tn = np.zeros(cand.shape, np.float64)
+                tf = np.full(cand.shape, np.inf)
+                for o_, d_, h_ in ((lx, dlx, hx), (ly, dly, hy), (oz, dlz, hz)):
+                    if abs(d_) < 1e-12:
+                        inside = np.abs(o_) <= h_
+                        tf = np.where(inside, tf, -np.inf)
+                        continue
+                    t0, t1 = (-h_ - o_) / d_, (h_ - o_) / d_
+                    tn = np.maximum(tn, np.minimum(t0, t1))
+                    tf = np.minimum(tf, np.maximum(t0, t1))
+            hit = tn <= tf
+        out[cand[hit]] = True
+    return out
+
+
+def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
+          u: np.ndarray, v: np.ndarray, hits: Hits, foot_scale: float = 1.0
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Colours (N x 3 float32, linear [0, 1]) and trainIds (N,) of rays through (u, v)."""
+    n = u.shape[0]
+    dx, dy, dz = world_dirs(pose, k, u, v)
+    rgb = np.empty((n, 3), F32)
+    sem = np.full(n, SKY_TRAIN_ID, np.uint8)
+    sky = hits.pid < 0
+    if sky.any():
+        rgb[sky] = tx.sky(dx[sky], dy[sky], dz[sky], scene)
+    hi = np.flatnonzero(~sky)
+    if hi.size == 0:
+        return rgb, sem
+    pid, t, face = hits.pid[hi], hits.t[hi], hits.face[hi]
+    ddx, ddy, ddz = dx[hi], dy[hi], dz[hi]
+    o = pose.origin().astype(F32)
+    wx, wy, wz = o[0] + t * ddx, o[1] + t * ddy, o[2] + t * ddz
+    c, s = table.cos[pid].astype(F32), table.sin[pid].astype(F32)
+    cen = table.center[pid].astype(F32)
+    rx, ry, rz = wx - cen[:, 0], wy - cen[:, 1], wz - cen[:, 2]
+    lx, ly, lz = c * rx + s * ry, c * ry - s * rx, rz
+    half = table.half[pid].astype(F32)
+    nl = _FACE_N[face]
+    nlx, nly, nlz = nl[:, 0].copy(), nl[:, 1].copy(), nl[:, 2].copy()
+    ell = face == 6
+    if ell.any():
+        gx, gy, gz = (lx[ell] / half[ell, 0] ** 2, ly[ell] / half[ell, 1] ** 2,
+                      lz[ell] / half[ell, 2] ** 2)
+        gn = np.sqrt(gx * gx + gy * gy + gz * gz)
+        nlx[ell], nly[ell], nlz[ell] = gx / gn, gy / gn, gz / gn
+    nwx, nwy, nwz = c * nlx - s * nly, s * nlx + c * nly, nlz
+    # ray differentials: surface displacement per pixel step in u and v (world, then local)
+    rot = pose.rotation().astype(F32)
+    ndd = nwx * ddx + nwy * ddy + nwz * ddz
+    ndd = np.where(np.abs(ndd) < 1e-3, F32(-1e-3), ndd)
+    feet = []
+    for col, f in ((0, k.fx), (1, k.fy)):
+        ex, ey, ez = rot[0, col] / F32(f), rot[1, col] / F32(f), rot[2, col] / F32(f)
+        q = (nwx * ex + nwy * ey + nwz * ez) / ndd
+        mx, my, mz = t * (ex - ddx * q), t * (ey - ddy * q), t * (ez - ddz * q)
+        feet.append((np.abs(c * mx + s * my), np.abs(c * my - s * mx), np.abs(mz)))
+    fl = [feet[0][i] + feet[1][i] for i in range(3)]  # footprint extent per local axis
+    axis = np.where(face < 6, face // 2, np.where(ell, 1, 2))
+    a = np.where(axis == 0, ly + half[:, 1], lx + half[:, 0])
+    b = np.where(axis == 2, ly + half[:, 1], lz + half[:, 2])
+    fa = np.where(axis == 0, fl[1], fl[0])
+    fb = np.where(axis == 2, fl[1], fl[2])
+    lim = F32(100.0)
+    fa = np.clip(fa, tx.MIN_FOOT, lim) * F32(foot_scale)
+    fb = np.clip(fb, tx.MIN_FOOT, lim) * F32(foot_scale)
+    mat = table.material[pid]
+    alb = np.empty((hi.size, 3), F32)
+    hsem = table.train_id[pid].copy()
+    for m in np.unique(mat):
+        sel = np.flatnonzero(mat == m)
+        p = pid[sel]
+        surf = tx.Surf(a=a[sel], b=b[sel], fa=fa[sel], fb=fb[sel], lx=lx[sel], ly=ly[sel],
+                       lz=lz[sel], face=face[sel], half=half[sel], color=table.color[p],
+                       color2=table.color2[p], params=table.params[p],
+                       seed=table.tex_seed[p], wx=wx[sel], wy=wy[sel])
+        if m == sc.M_GROUND:
+            alb[sel], hsem[sel] = tx.ground(surf, scene.ground)
+        else:
+            alb[sel] = tx.MATERIALS[int(m)](surf)
+    sun = np.asarray(scene.sun, np.float64)
+    sun = sun / np.linalg.norm(sun)
+    diffuse = np.maximum(nwx * F32(sun[0]) + nwy * F32(sun[1]) + nwz * F32(sun[2]), 0.0)
+    recv = np.flatnonzero((diffuse > 0) & ((mat == sc.M_GROUND) | (
+        (mat == sc.M_SIDEWALK) & (face == 4))))
+    if recv.size:
+        shadow = _shadowed(table, wx[recv].astype(np.float64), wy[recv].astype(np.float64),
+                           wz[recv].astype(np.float64) + 1e-3, sun)
+        diffuse[recv[shadow]] = 0.0
+    amb = F32(scene.ambient)
+    light = amb * (F32(0.8) + F32(0.2) * nwz) + (F32(1.0) - amb) * F32(1.2) * diffuse
+    rgb[hi] = alb * light[:, None]
+    sem[hi] = hsem
+    return rgb, sem
+
+
+def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = True
+                 ) -> Frame:
+    """Render the scene at time t (seconds) with intrinsics k."""
+    table = scene.table(t)
+    pose = scene.ego.pose(t)
+    hits = cast_grid(table, pose, k)
+    h, w = k.height, k.width
+    vv, uu = np.divmod(np.arange(h * w), w)
+    u, v = uu.astype(F32), vv.astype(F32)
+    flat = Hits(hits.t.ravel(), hits.pid.ravel(), hits.face.ravel())
+    rgb, sem = shade(scene, table, pose, k, u, v, flat)
+    rgb = rgb.reshape(h, w, 3)
+    sem = sem.reshape(h, w)
+    edge_frac = 0.0
+    if supersample:
+        key = hits.pid.astype(np.int64) * 64 + hits.face * 8 + (sem.astype(np.int64) & 7)
+        key = key * 32 + sem
+        edge = np.zeros((h, w), bool)
+        dh = key[:, 1:] != key[:, :-1]
+        edge[:, 1:] |= dh
+        edge[:, :-1] |= dh
+        dv = key[1:] != key[:-1]
+        edge[1:] |= dv
+        edge[:-1] |= dv
+        ei = np.flatnonzero(edge)
+        edge_frac = ei.size / float(h * w)
+        if ei.size:
+            eu, ev = u[ei], v[ei]
+            su = np.concatenate([eu + F32(ox) for ox, _ in _SUBPIXEL])
+            sv = np.concatenate([ev + F32(oy) for _, oy in _SUBPIXEL])
+            sh = cast_points(table, pose, k, su, sv)
+            srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5)
+            srgb = srgb.reshape(4, ei.size, 3)
+            mean = (srgb[0] + srgb[1] + srgb[2] + srgb[3]) * F32(0.25)
+            rgb.reshape(-1, 3)[ei] = mean
+    return Frame(rgb, sem, hits, table, pose, t, edge_frac)
+
+
+def to_uint8(rgb: np.ndarray, gain: float = 1.0, noise_sigma: float = 0.0,
+             rng: np.random.Generator | None = None) -> np.ndarray:
+    """Linear [0, 1] colours -> uint8, with an optional exposure gain and Gaussian noise
+    (sigma in 8-bit levels; needs `rng`)."""
+    x = rgb * F32(255.0 * gain)
+    if noise_sigma > 0:
+        if rng is None:
+            raise ValueError("noise needs an explicit random generator")
+        x = x + rng.standard_normal(x.shape, dtype=F32) * F32(noise_sigma)
+    return np.clip(x + F32(0.5), 0, 255).astype(np.uint8)
+
+
+def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
+    """Exact ground-truth flow from frame f1 to frame f2 (same scene, same intrinsics).
+
+    Returns flow (H x W x 2 float32, 0 where invalid), valid_occ, valid_noc (bool) and
+    obj_map (uint8: index of the moving object, capped at 255; 0 = static or sky)."""
+    h, w = k.height, k.width
+    pid = f1.hits.pid.ravel()
+    idx = np.flatnonzero(pid >= 0)
+    vv, uu = np.divmod(idx, w)
+    u, v = uu.astype(np.float64), vv.astype(np.float64)
+    p = pid[idx]
+    t = f1.hits.t.ravel()[idx].astype(np.float64)
+    r1 = f1.pose.rotation()
+    xc, yc = (u - k.cx) / k.fx, (v - k.cy) / k.fy
+    o1 = f1.pose.origin()
+    dwx = r1[0, 0] * xc + r1[0, 1] * yc + r1[0, 2]
+    dwy = r1[1, 0] * xc + r1[1, 1] * yc + r1[1, 2]
+    dwz = r1[2, 0] * xc + r1[2, 1] * yc + r1[2, 2]
+    x1, y1, z1 = o1[0] + t * dwx, o1[1] + t * dwy, o1[2] + t * dwz
+    obj = f1.table.obj[p]
+    q1, q2 = f1.table.obj_pose[obj], f2.table.obj_pose[obj]
+    c1, s1 = np.cos(q1[:, 2]), np.sin(q1[:, 2])
+    c2, s2 = np.cos(q2[:, 2]), np.sin(q2[:, 2])
+    rx, ry = x1 - q1[:, 0], y1 - q1[:, 1]
+    lx, ly = c1 * rx + s1 * ry, c1 * ry - s1 * rx
+    x2, y2 = q2[:, 0] + c2 * lx - s2 * ly, q2[:, 1] + s2 * lx + c2 * ly
+    static = ~f1.table.obj_moving[obj]
+    x2 = np.where(static, x1, x2)
+    y2 = np.where(static, y1, y2)
+    r2, o2 = f2.pose.rotation(), f2.pose.origin()
+    ex, ey, ez = x2 - o2[0], y2 - o2[1], z1 - o2[2]
+    cx2 = r2[0, 0] * ex + r2[1, 0] * ey + r2[2, 0] * ez
+    cy2 = r2[0, 1] * ex + r2[1, 1] * ey + r2[2, 1] * ez
+    cz2 = r2[0, 2] * ex + r2[1, 2] * ey + r2[2, 2] * ez
+    front = cz2 > NEAR
+    zs = np.where(front, cz2, 1.0)
+    u2, v2 = k.cx + k.fx * cx2 / zs, k.cy + k.fy * cy2 / zs
+    flow = np.zeros((h * w, 2), F32)
+    flow[idx, 0] = np.where(front, u2 - u, 0.0)
+    flow[idx, 1] = np.where(front, v2 - v, 0.0)
+    valid_occ = np.zeros(h * w, bool)
+    valid_occ[idx] = front
+    inside = front & (u2 >= 0) & (u2 <= w - 1) & (v2 >= 0) & (v2 <= h - 1)
+    ii = np.flatnonzero(inside)
+    vis = cast_points(f2.table, f2.pose, k, u2[ii].astype(F32), v2[ii].astype(F32))
+    seen = vis.t.astype(np.float64) >= cz2[ii] * (1.0 - VIS_REL_TOL) - VIS_ABS_TOL
+    valid_noc = np.zeros(h * w, bool)
+    valid_noc[idx[ii[seen]]] = True
+    moving = f1.table.obj_moving[obj]
+    obj_map = np.zeros(h * w, np.uint8)
+    obj_map[idx[moving]] = np.minimum(obj[moving], 255).astype(np.uint8)
+    return {"flow": flow.reshape(h, w, 2), "valid_occ": valid_occ.reshape(h, w),
+            "valid_noc": valid_noc.reshape(h, w), "obj_map": obj_map.reshape(h, w)}

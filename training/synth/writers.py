@@ -1,0 +1,154 @@
+"""Write synthetic data to disk: a KITTI-2015-style flow benchmark or driving sequences,
+both through `semarflow_core.dataset_layout`, into a fresh directory that replaces the
+output only when complete (`staged_output`)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from semarflow_core.dataset_layout import (
+    BENCHMARK_FORMAT,
+    SEQUENCE_FORMAT,
+    FlowBenchmarkLayout,
+    SequenceLayout,
+    frame_name,
+)
+from semarflow_core.errors import DatasetError, InputError
+from semarflow_core.fileutil import atomic_write
+from semarflow_core.flow_io import write_kitti_png
+
+from .api import GENERATOR_VERSION, check_size, render_pair, render_sequence
+from .camera import CAMERA_HEIGHT, Intrinsics
+from .scene import FRAME_RATE_HZ
+
+Progress = Callable[[int, int], None]
+
+
+def write_png(path: Path, array: np.ndarray) -> None:
+    """Write an RGB (H x W x 3) or single-channel uint8 image as PNG, atomically."""
+    img = array[..., ::-1] if array.ndim == 3 else array
+    with atomic_write(path) as tmp:
+        if not cv2.imwrite(os.fspath(tmp), np.ascontiguousarray(img)):
+            raise DatasetError(f"{path}: could not write PNG")
+
+
+def _is_ours(path: Path) -> bool:
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and meta.get("format") in (BENCHMARK_FORMAT, SEQUENCE_FORMAT)
+
+
+@contextlib.contextmanager
+def staged_output(out: str | os.PathLike[str], force: bool = False) -> Iterator[Path]:
+    """Yield a temporary directory beside `out`; on success it replaces `out`.
+
+    `out` must not exist or be empty, unless `force` is set and `out` is a dataset this
+    tool wrote (has our meta.json) — any other non-empty directory is never deleted. On
+    failure the temporary directory is removed and `out` is left as it was."""
+    target = Path(out)
+    if target.exists() and not target.is_dir():
+        raise InputError(f"{target}: exists and is not a directory")
+    if target.is_dir() and any(target.iterdir()):
+        if not force:
+            raise InputError(f"{target}: directory is not empty (pass --force to replace it)")
+        if not _is_ours(target):
+            raise InputError(f"{target}: not empty and not a semarflow dataset; refusing to "
+                             "replace it even with --force")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+    try:
+        yield tmp
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+            os.replace(target, old / "d")
+            os.replace(tmp, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
+                    size: tuple[int, int], noise: bool = False, split: str | None = None,
+                    progress: Progress | None = None) -> dict:
+    """Render one pair per seed into `root` (KITTI 2015 layout); returns the meta dict."""
+    h, w = check_size(size)
+    lay = FlowBenchmarkLayout(root)
+    pairs = []
+    seeds = list(seeds)
+    for i, seed in enumerate(seeds):
+        pid = frame_name(i)
+        d = render_pair(seed, (h, w), noise=noise)
+        write_png(lay.image_path(pid, 10), d["image1"])
+        write_png(lay.image_path(pid, 11), d["image2"])
+        write_png(lay.semantic_path(pid, 10), d["sem1"])
+        write_png(lay.semantic_path(pid, 11), d["sem2"])
+        write_kitti_png(lay.flow_occ_path(pid), d["flow_occ"], d["valid_occ"])
+        write_kitti_png(lay.flow_noc_path(pid), d["flow_occ"], d["valid_noc"])
+        write_png(lay.obj_map_path(pid), d["obj_map"])
+        m = d["meta"]
+        pairs.append({"id": pid, "seed": int(seed), "pose1": m["pose1"], "pose2": m["pose2"],
+                      "ego_speed_mps": m["ego_speed_mps"], "ego_yaw_rate": m["ego_yaw_rate"],
+                      "moving_objects": m["moving_objects"],
+                      "valid_occ_fraction": round(float(d["valid_occ"].mean()), 6),
+                      "valid_noc_fraction": round(float(d["valid_noc"].mean()), 6)})
+        if progress:
+            progress(i + 1, len(seeds))
+    meta = {
+        "generator": GENERATOR_VERSION, "split": split, "seeds": [int(s) for s in seeds],
+        "size": [h, w], "intrinsics": Intrinsics.kitti_like(h, w).to_dict(),
+        "camera_height_m": CAMERA_HEIGHT, "frame_rate_hz": FRAME_RATE_HZ, "noise": noise,
+        "label_format": "trainid", "flow": "frame 10 -> frame 11, pixels; sky has no ground "
+        "truth; flow_noc = visible in both frames and inside frame 11", "pairs": pairs,
+    }
+    lay.write_meta(meta)
+    return meta
+
+
+def write_sequences(root: str | os.PathLike[str], seeds: list[int] | range, length: int,
+                    size: tuple[int, int], noise: bool = True, val_fraction: float = 0.0,
+                    progress: Progress | None = None) -> dict:
+    """Render one sequence of `length` frames per seed into `root` (sequence layout)."""
+    h, w = check_size(size)
+    lay = SequenceLayout(root)
+    names = []
+    seeds = list(seeds)
+    total = len(seeds) * length
+    done = 0
+    for seed in seeds:
+        name = f"synth_{int(seed):07d}"
+        rows = []
+        for item in render_sequence(seed, length, (h, w), noise=noise):
+            frame = frame_name(item["index"])
+            write_png(lay.image_path(name, frame), item["image"])
+            write_png(lay.semantic_path(name, frame), item["semantic"])
+            rows.append((frame, item["stamp_ns"]))
+            done += 1
+            if progress:
+                progress(done, total)
+        lay.write_index(name, rows)
+        names.append(name)
+    n_val = round(len(names) * val_fraction)
+    meta = {
+        "sequences": names,
+        "split": {"train": names[: len(names) - n_val], "val": names[len(names) - n_val:]},
+        "source": {"generator": GENERATOR_VERSION, "seeds": [int(s) for s in seeds],
+                   "length": length, "size": [h, w], "noise": noise,
+                   "frame_rate_hz": FRAME_RATE_HZ,
+                   "intrinsics": Intrinsics.kitti_like(h, w).to_dict()},
+    }
+    lay.write_meta(meta)
+    return meta
