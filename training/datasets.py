@@ -1,0 +1,472 @@
+"""Training and validation datasets.
+
+Every training dataset is a list of frame pairs (image paths + optional semantic paths)
+that is read, optionally cropped, and resized to the network size (images bilinear,
+label maps nearest neighbour; one-hot happens later on the device, after augmentation).
+Items are dicts of uint8 tensors: ``img1``, ``img2`` (3 x H x W RGB), ``sem1``, ``sem2``
+(H x W trainIds, all 255 when the dataset has no semantic maps).
+
+Validation datasets add the ground truth at the original resolution (numpy):
+``flow`` (h x w x 2), ``valid_occ``, ``valid_noc``, ``obj_map`` (or None), ``sem_orig``.
+
+Builders (``type`` in a dataset spec): ``kitti_raw``, ``kitti_multiview``, ``kitti_flow``,
+``cityscapes``, ``sequences`` (the layout `bag2dataset` and `synth` write), ``benchmark``
+(KITTI-2015-style layout) and ``synthetic`` (pairs rendered on the fly by training.synth).
+A missing or malformed dataset raises `DatasetError` naming the path and what was expected.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from semarflow_core.dataset_layout import FlowBenchmarkLayout, SequenceLayout
+from semarflow_core.errors import DatasetError
+from semarflow_core.labels import IGNORE, LABELID_TO_TRAINID
+
+LABEL_FORMATS = ("trainid", "labelid")
+
+
+# ----------------------------------------------------------------------------- reading
+def read_rgb(path: str | Path) -> np.ndarray:
+    """H x W x 3 uint8 RGB; DatasetError when unreadable."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"{path}: cannot read image (RGB PNG/JPEG expected)")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_labels(path: str | Path, label_format: str = "trainid") -> np.ndarray:
+    """H x W uint8 trainIds from a single-channel label PNG (labelIds converted)."""
+    lab = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if lab is None:
+        raise DatasetError(f"{path}: cannot read semantic map (single-channel PNG expected)")
+    if lab.ndim != 2:
+        raise DatasetError(f"{path}: semantic map has {lab.shape[2]} channels, expected 1")
+    if label_format == "labelid":
+        return LABELID_TO_TRAINID[np.clip(lab, 0, 255).astype(np.uint8)]
+    lab = lab.astype(np.int64)
+    return np.where(lab < 19, lab, IGNORE).astype(np.uint8)
+
+
+def _require_dir(path: Path, what: str) -> Path:
+    if not path.is_dir():
+        raise DatasetError(f"{path}: missing ({what} expected)")
+    return path
+
+
+def _check_label_format(fmt: str) -> str:
+    if fmt not in LABEL_FORMATS:
+        raise DatasetError(f"label_format must be one of {LABEL_FORMATS}, got {fmt!r}")
+    return fmt
+
+
+# ------------------------------------------------------------------------ pair datasets
+class PairDataset(Dataset):
+    """Frame pairs from files, resized to the network size.
+
+    pairs: list of (image1, image2, semantic1 | None, semantic2 | None) paths.
+    crop_bottom: fraction of rows removed at the bottom before resizing (Cityscapes 0.25).
+    """
+
+    def __init__(self, pairs: list[tuple[Any, Any, Any, Any]], size: tuple[int, int],
+                 label_format: str = "trainid", crop_bottom: float = 0.0,
+                 semantics: str = "optional", name: str = "pairs") -> None:
+        if not pairs:
+            raise DatasetError(f"{name}: no frame pairs found")
+        self.pairs = [tuple(None if p is None else str(p) for p in pr) for pr in pairs]
+        self.size = (int(size[0]), int(size[1]))
+        self.label_format = _check_label_format(label_format)
+        self.crop_bottom = float(crop_bottom)
+        self.name = name
+        self._check_files(semantics)
+
+    def _check_files(self, semantics: str) -> None:
+        for pr in self.pairs:
+            for p in pr[:2]:
+                if not os.path.isfile(p):
+                    raise DatasetError(f"{p}: missing (image of dataset {self.name} expected)")
+        has = [pr[2] is not None and os.path.isfile(pr[2]) and os.path.isfile(pr[3])
+               for pr in self.pairs]
+        if semantics == "required" and not all(has):
+            bad = next(pr for pr, ok in zip(self.pairs, has) if not ok)
+            raise DatasetError(f"{bad[2] or bad[0]}: semantic map missing (dataset {self.name}; "
+                               "this config needs semantic maps in a parallel tree)")
+        self.has_semantics = all(has) and semantics != "none"
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def _crop(self, arr: np.ndarray) -> np.ndarray:
+        if self.crop_bottom > 0:
+            keep = round(arr.shape[0] * (1 - self.crop_bottom))
+            return arr[:keep]
+        return arr
+
+    def load_raw(self, idx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None,
+                                          np.ndarray | None]:
+        """Images and label maps of pair `idx` at their original size (after cropping)."""
+        p1, p2, s1, s2 = self.pairs[idx]
+        i1, i2 = self._crop(read_rgb(p1)), self._crop(read_rgb(p2))
+        if self.has_semantics:
+            l1 = self._crop(read_labels(s1, self.label_format))
+            l2 = self._crop(read_labels(s2, self.label_format))
+        else:
+            l1 = l2 = None
+        return i1, i2, l1, l2
+
+    def resize(self, img: np.ndarray, labels: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        h, w = self.size
+        if img.shape[:2] != (h, w):
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
+        if labels is None:
+            labels = np.full((h, w), IGNORE, np.uint8)
+        elif labels.shape != (h, w):
+            labels = cv2.resize(labels, (w, h), interpolation=cv2.INTER_NEAREST)
+        return img, labels
+
+    def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
+        i1, i2, l1, l2 = self.load_raw(idx)
+        i1, l1 = self.resize(i1, l1)
+        i2, l2 = self.resize(i2, l2)
+        return to_item(i1, i2, l1, l2)
+
+
+def to_item(i1: np.ndarray, i2: np.ndarray, l1: np.ndarray, l2: np.ndarray
+            ) -> dict[str, torch.Tensor]:
+    """Numpy HWC images / HW labels -> the item dict of uint8 tensors."""
+    return {
+        "img1": torch.from_numpy(np.ascontiguousarray(i1.transpose(2, 0, 1))),
+        "img2": torch.from_numpy(np.ascontiguousarray(i2.transpose(2, 0, 1))),
+        "sem1": torch.from_numpy(np.ascontiguousarray(l1)),
+        "sem2": torch.from_numpy(np.ascontiguousarray(l2)),
+    }
+
+
+def _sem_path(img_path: Path, image_root: Path, semantic_root: Path | None,
+              suffix: str = ".png") -> Path | None:
+    if semantic_root is None:
+        return None
+    rel = img_path.relative_to(image_root)
+    return (semantic_root / rel).with_suffix(suffix)
+
+
+def kitti_raw(spec: dict[str, Any], size, semantics: str) -> PairDataset:
+    """KITTI raw from a list file: each line = 4 image paths (relative to root) = 2 pairs."""
+    root = _require_dir(Path(spec["root"]), "KITTI raw root")
+    list_file = Path(spec["list_file"])
+    if not list_file.is_absolute() and not list_file.exists():
+        list_file = root / list_file
+    if not list_file.is_file():
+        raise DatasetError(f"{list_file}: missing (KITTI raw list file expected)")
+    sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
+    pairs = []
+    for n, line in enumerate(list_file.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) % 2:
+            raise DatasetError(f"{list_file}:{n}: expected an even number of image paths "
+                               f"(4 = two pairs), got {len(parts)}")
+        for a, b in zip(parts[0::2], parts[1::2]):
+            pa, pb = root / a, root / b
+            pairs.append((pa, pb, _sem_path(pa, root, sem_root), _sem_path(pb, root, sem_root)))
+    return PairDataset(pairs, size, spec.get("label_format", "labelid"),
+                       semantics=semantics, name=f"kitti_raw {list_file}")
+
+
+_MV_RE = re.compile(r"^(\d{6})_(\d{2})\.png$")
+EXCLUDED_FRAMES = range(9, 13)
+
+
+def kitti_multiview(spec: dict[str, Any], size, semantics: str) -> PairDataset:
+    """KITTI 2012/2015 multi-view extension: all consecutive pairs of both cameras,
+    skipping pairs that touch frames 09-12."""
+    year = int(spec.get("year", 2015))
+    cams = ("image_2", "image_3") if year == 2015 else ("colored_0", "colored_1")
+    root = _require_dir(Path(spec["root"]), f"KITTI {year} multi-view root")
+    sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
+    splits = spec.get("splits", ["training", "testing"])
+    pairs = []
+    for split in splits:
+        for cam in cams:
+            d = _require_dir(root / split / cam, f"KITTI {year} multi-view '{split}/{cam}'")
+            frames: dict[str, set[int]] = {}
+            for p in d.iterdir():
+                m = _MV_RE.match(p.name)
+                if m:
+                    frames.setdefault(m.group(1), set()).add(int(m.group(2)))
+            for sid in sorted(frames):
+                for k in sorted(frames[sid]):
+                    if k + 1 not in frames[sid]:
+                        continue
+                    if k in EXCLUDED_FRAMES or k + 1 in EXCLUDED_FRAMES:
+                        continue
+                    pa, pb = d / f"{sid}_{k:02d}.png", d / f"{sid}_{k + 1:02d}.png"
+                    pairs.append((pa, pb, _sem_path(pa, root, sem_root),
+                                  _sem_path(pb, root, sem_root)))
+    return PairDataset(pairs, size, spec.get("label_format", "labelid"),
+                       semantics=semantics, name=f"kitti_multiview {root}")
+
+
+_CS_RE = re.compile(r"^(.+)_(\d{6})_(\d{6})_leftImg8bit\.png$")
+
+
+def cityscapes(spec: dict[str, Any], size, semantics: str) -> PairDataset:
+    """Cityscapes leftImg8bit_sequence: pairs (f, f + 2), bottom 25 % cropped."""
+    root = Path(spec["root"])
+    split = spec.get("split", "train")
+    seq_dir = root / "leftImg8bit_sequence" / split
+    if not seq_dir.is_dir():
+        seq_dir = _require_dir(root / split, "Cityscapes leftImg8bit_sequence/<split>")
+    img_root = seq_dir.parent.parent if seq_dir.parent.name == "leftImg8bit_sequence" else root
+    sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
+    step = int(spec.get("frame_step", 2))
+    pairs = []
+    for city in sorted(p for p in seq_dir.iterdir() if p.is_dir()):
+        index = {}
+        for p in city.iterdir():
+            m = _CS_RE.match(p.name)
+            if m:
+                index[(m.group(1), m.group(2), int(m.group(3)))] = p
+        for (c, s, f), pa in sorted(index.items()):
+            pb = index.get((c, s, f + step))
+            if pb is not None:
+                pairs.append((pa, pb, _sem_path(pa, img_root, sem_root),
+                              _sem_path(pb, img_root, sem_root)))
+    return PairDataset(pairs, size, spec.get("label_format", "labelid"),
+                       crop_bottom=float(spec.get("crop_bottom", 0.25)),
+                       semantics=semantics, name=f"cityscapes {seq_dir}")
+
+
+def sequences(spec: dict[str, Any], size, semantics: str) -> PairDataset:
+    """A directory in the semarflow sequence layout: consecutive frames of each sequence."""
+    layout = SequenceLayout(spec["root"])
+    meta = layout.read_meta()
+    split = spec.get("split", "train")
+    names = meta.get("split", {}).get(split) if split != "all" else None
+    if names is None:
+        if split not in ("all", "train"):
+            raise DatasetError(f"{layout.meta_path}: no split {split!r} in meta.json")
+        names = meta.get("sequences", [])
+    step = int(spec.get("frame_step", 1))
+    pairs = []
+    for seq in names:
+        frames = [f for f, _ in layout.read_index(seq)]
+        for a, b in zip(frames, frames[step:]):
+            pairs.append((layout.image_path(seq, a), layout.image_path(seq, b),
+                          layout.semantic_path(seq, a), layout.semantic_path(seq, b)))
+    fmt = spec.get("label_format", meta.get("label_format", "trainid"))
+    return PairDataset(pairs, size, fmt, semantics=semantics, name=f"sequences {layout.root}")
+
+
+# -------------------------------------------------------------------- synthetic pairs
+class SyntheticPairs(Dataset):
+    """Pairs rendered on the fly by `training.synth.render_pair(seed, size, noise)`.
+
+    Item i uses seed ``seed_offset + i``; the training and validation seed ranges are
+    disjoint by configuration (``seed_offset``).
+    """
+
+    def __init__(self, size, num_pairs: int = 100000, seed_offset: int = 0,
+                 noise: bool = True, with_gt: bool = False) -> None:
+        try:
+            from training.synth import render_pair
+        except ImportError as exc:
+            raise DatasetError(f"synthetic dataset needs training.synth.render_pair ({exc})"
+                               ) from None
+        self.render = render_pair
+        self.size = (int(size[0]), int(size[1]))
+        self.num_pairs = int(num_pairs)
+        self.seed_offset = int(seed_offset)
+        self.noise = bool(noise)
+        self.with_gt = with_gt
+        self.has_semantics = True
+        self.name = f"synthetic[{seed_offset}:{seed_offset + num_pairs}]"
+
+    def __len__(self) -> int:
+        return self.num_pairs
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        d = self.render(self.seed_offset + int(idx), size=self.size, noise=self.noise)
+        item: dict[str, Any] = to_item(d["image1"], d["image2"], d["sem1"], d["sem2"])
+        if self.with_gt:
+            item.update(flow=np.asarray(d["flow_occ"], np.float32),
+                        valid_occ=np.asarray(d["valid_occ"], bool),
+                        valid_noc=np.asarray(d["valid_noc"], bool),
+                        obj_map=np.asarray(d["obj_map"]) > 0,
+                        sem_orig=np.asarray(d["sem1"]))
+        return item
+
+
+# -------------------------------------------------------------- validation datasets
+class FlowGTDataset(Dataset):
+    """Pairs with KITTI-format ground truth (flow_occ, optional flow_noc / obj_map)."""
+
+    def __init__(self, base: PairDataset, flow_occ: list[Path], flow_noc: list[Path | None],
+                 obj_map: list[Path | None]) -> None:
+        self.base = base
+        self.flow_occ, self.flow_noc, self.obj_map = flow_occ, flow_noc, obj_map
+        self.has_semantics = base.has_semantics
+        self.name = base.name
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        from semarflow_core.flow_io import read_flow
+
+        i1, i2, l1, l2 = self.base.load_raw(idx)
+        sem_orig = l1
+        a, s1 = self.base.resize(i1, l1)
+        b, s2 = self.base.resize(i2, l2)
+        item: dict[str, Any] = to_item(a, b, s1, s2)
+        try:
+            flow, valid_occ = read_flow(self.flow_occ[idx])
+            valid_noc = read_flow(self.flow_noc[idx])[1] if self.flow_noc[idx] else None
+        except Exception as exc:  # FlowIOError and friends: name the file
+            raise DatasetError(f"{self.flow_occ[idx]}: cannot read ground truth ({exc})"
+                               ) from None
+        obj = None
+        if self.obj_map[idx]:
+            o = cv2.imread(str(self.obj_map[idx]), cv2.IMREAD_UNCHANGED)
+            if o is None:
+                raise DatasetError(f"{self.obj_map[idx]}: cannot read obj_map")
+            obj = (o if o.ndim == 2 else o[..., 0]) > 0
+        item.update(flow=flow, valid_occ=valid_occ, valid_noc=valid_noc, obj_map=obj,
+                    sem_orig=sem_orig)
+        return item
+
+
+def kitti_flow(spec: dict[str, Any], size, semantics: str) -> FlowGTDataset:
+    """KITTI 2012 (colored_0) / 2015 (image_2) flow training set with ground truth."""
+    year = int(spec.get("year", 2015))
+    root = _require_dir(Path(spec["root"]), f"KITTI {year} flow training root")
+    cam = "image_2" if year == 2015 else "colored_0"
+    img_dir = _require_dir(root / cam, f"KITTI {year} '{cam}' directory")
+    occ_dir = _require_dir(root / "flow_occ", f"KITTI {year} 'flow_occ' directory")
+    sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
+    ids = sorted(p.name[:-7] for p in occ_dir.glob("*_10.png"))
+    if not ids:
+        raise DatasetError(f"{occ_dir}: no *_10.png ground-truth files")
+    pairs, occ, noc, obj = [], [], [], []
+    for i in ids:
+        pa, pb = img_dir / f"{i}_10.png", img_dir / f"{i}_11.png"
+        pairs.append((pa, pb, _sem_path(pa, root, sem_root), _sem_path(pb, root, sem_root)))
+        occ.append(occ_dir / f"{i}_10.png")
+        n = root / "flow_noc" / f"{i}_10.png"
+        noc.append(n if n.is_file() else None)
+        o = root / "obj_map" / f"{i}_10.png"
+        obj.append(o if o.is_file() else None)
+    base = PairDataset(pairs, size, spec.get("label_format", "labelid"), semantics=semantics,
+                       name=f"kitti{year} {root}")
+    return FlowGTDataset(base, occ, noc, obj)
+
+
+def benchmark(spec: dict[str, Any], size, semantics: str) -> FlowGTDataset:
+    """A directory in the KITTI-2015-style benchmark layout (`synth` writes it)."""
+    layout = FlowBenchmarkLayout(spec["root"])
+    ids = layout.pair_ids()
+    if not ids:
+        raise DatasetError(f"{layout.root / 'flow_occ'}: no *_10.png ground-truth files")
+    pairs = [(layout.image_path(i, 10), layout.image_path(i, 11), layout.semantic_path(i, 10),
+              layout.semantic_path(i, 11)) for i in ids]
+    occ = [layout.flow_occ_path(i) for i in ids]
+    noc = [p if p.is_file() else None for p in (layout.flow_noc_path(i) for i in ids)]
+    obj = [p if p.is_file() else None for p in (layout.obj_map_path(i) for i in ids)]
+    fmt = spec.get("label_format", "trainid")
+    base = PairDataset(pairs, size, fmt, semantics=semantics, name=f"benchmark {layout.root}")
+    return FlowGTDataset(base, occ, noc, obj)
+
+
+TRAIN_BUILDERS = {
+    "kitti_raw": kitti_raw,
+    "kitti_multiview": kitti_multiview,
+    "cityscapes": cityscapes,
+    "sequences": sequences,
+}
+VAL_BUILDERS = {"kitti_flow": kitti_flow, "benchmark": benchmark}
+
+
+def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
+                  validation: bool = False) -> Dataset:
+    """Build a dataset from a config spec (``type`` + options)."""
+    kind = spec.get("type")
+    try:
+        if kind == "synthetic":
+            return SyntheticPairs(size, num_pairs=int(spec.get("num_pairs", 100000)),
+                                  seed_offset=int(spec.get("seed_offset", 0)),
+                                  noise=bool(spec.get("noise", True)), with_gt=validation)
+        builders = VAL_BUILDERS if validation else {**TRAIN_BUILDERS, **VAL_BUILDERS}
+        if kind not in builders:
+            raise DatasetError(f"unknown dataset type {kind!r} "
+                               f"(choose from {sorted([*builders, 'synthetic'])})")
+        return builders[kind](spec, size, semantics)
+    except KeyError as exc:
+        raise DatasetError(f"dataset {kind!r}: missing option {exc}") from None
+
+
+# ------------------------------------------------------------------- train sampling
+class TrainView(Dataset):
+    """Infinite, resumable training stream over a dataset.
+
+    Item ``n`` (the global sample counter) is pair ``perm_e[n % N]`` of epoch
+    ``e = n // N`` with a random horizontal flip and frame swap drawn from a generator
+    seeded by (seed, n): the stream is a pure function of n, so resuming at any counter
+    (and any number of workers or ranks) reproduces it exactly.
+    """
+
+    def __init__(self, dataset: Dataset, seed: int, hflip: bool = True, swap: bool = True):
+        self.dataset = dataset
+        self.seed = int(seed)
+        self.hflip, self.swap = hflip, swap
+        self._perm_epoch = -1
+        self._perm: np.ndarray | None = None
+
+    def __len__(self) -> int:  # nominal; the sampler decides what is drawn
+        return len(self.dataset)
+
+    def _index(self, n: int) -> int:
+        size = len(self.dataset)
+        epoch = n // size
+        if epoch != self._perm_epoch:
+            self._perm = np.random.default_rng([self.seed, epoch, 7]).permutation(size)
+            self._perm_epoch = epoch
+        return int(self._perm[n % size])
+
+    def __getitem__(self, n: int) -> dict[str, torch.Tensor]:
+        item = self.dataset[self._index(int(n))]
+        item = {k: item[k] for k in ("img1", "img2", "sem1", "sem2")}
+        rng = np.random.default_rng([self.seed, int(n), 11])
+        flip, swap = rng.random() < 0.5, rng.random() < 0.5
+        if self.hflip and flip:
+            item = {k: v.flip(-1) for k, v in item.items()}
+        if self.swap and swap:
+            item = {"img1": item["img2"], "img2": item["img1"],
+                    "sem1": item["sem2"], "sem2": item["sem1"]}
+        return item
+
+
+class CounterSampler(Sampler):
+    """Yields global sample counters for one rank: batches of `batch` consecutive counters,
+    rank r taking the r-th block of each global batch, starting at global batch `start`."""
+
+    def __init__(self, start_batch: int, batch: int, rank: int = 0, world: int = 1) -> None:
+        self.start_batch, self.batch, self.rank, self.world = start_batch, batch, rank, world
+
+    def __iter__(self):
+        it = self.start_batch
+        while True:
+            base = (it * self.world + self.rank) * self.batch
+            yield from range(base, base + self.batch)
+            it += 1
+
+    def __len__(self) -> int:  # pragma: no cover - infinite
+        return 2**62

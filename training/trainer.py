@@ -1,0 +1,529 @@
+"""The SemARFlow trainer: schedule, three passes, checkpoints, exact resume, validation, DDP.
+
+One iteration (FACTS.md):
+1. first pass on (img1, img2, sem1, sem2), forward and backward flow; photometric loss
+   (L1 + SSIM before `loss.stage1`, census after; range-map occlusion before, fw-bw after);
+2. from `ar.start`: the AR pass (training.augment) on the transformed sample, masked L1
+   against the transformed first-pass flow;
+3. from `sem_aug.start`: the semantic-augmentation pass (training.semantic_aug) with the
+   occluder cache, then the batch's objects are pushed into the cache;
+total = l_ph + w_ar l_ar + w_aug l_aug, gradient norm clipped, Adam step.
+
+The run directory holds ``config.yaml`` (resolved), ``train.log``, ``metrics.jsonl``,
+TensorBoard events (``tb/``) and ``checkpoints/``: ``last.pt`` / ``best.pt`` in the
+project's checkpoint format (semarflow_core.checkpoint) and ``state_rank<r>.pt`` with the
+complete trainer state (model, optimiser, RNG states, iteration, occluder cache) that
+`--resume` continues from exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+
+from semarflow_core.checkpoint import save_checkpoint
+from semarflow_core.errors import CheckpointError, DatasetError, InputError
+from semarflow_core.fileutil import atomic_write
+from semarflow_core.model import ModelConfig, build_model, one_hot_labels
+from training import distributed as dist_utils
+from training.augment import ARConfig, ar_loss, ar_transform
+from training.config import save_config, section_kwargs
+from training.datasets import CounterSampler, TrainView, build_dataset
+from training.losses import PhotometricConfig, PhotometricWeights, masked_flow_l1, photometric_loss
+from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
+
+STATE_VERSION = 1
+
+
+# ----------------------------------------------------------------------------- schedule
+def lr_at(iteration: int, phases: list[dict[str, Any]], total_iters: int) -> float:
+    """Learning rate at `iteration` of a piecewise schedule (constant / OneCycle phases).
+
+    A OneCycle phase reproduces torch's OneCycleLR(anneal_strategy="linear",
+    cycle_momentum=False) over the phase length (warm-up `pct_start`, default 5 %).
+    """
+    phases = sorted(phases, key=lambda p: int(p.get("start", 0)))
+    cur, end = phases[0], total_iters
+    for i, ph in enumerate(phases):
+        if iteration >= int(ph.get("start", 0)):
+            cur = ph
+            end = int(phases[i + 1]["start"]) if i + 1 < len(phases) else total_iters
+    if cur["type"] == "constant":
+        return float(cur["lr"])
+    start = int(cur.get("start", 0))
+    steps = max(end - start, 1)
+    step = iteration - start
+    max_lr = float(cur["max_lr"])
+    initial = max_lr / float(cur.get("div_factor", 25.0))
+    final = initial / float(cur.get("final_div_factor", 1e4))
+    warm_end = float(cur.get("pct_start", 0.05)) * steps - 1
+    if step <= warm_end:
+        pct = step / warm_end if warm_end > 0 else 1.0
+        return initial + pct * (max_lr - initial)
+    pct = (step - warm_end) / max(steps - 1 - warm_end, 1e-12)
+    return max_lr + min(pct, 1.0) * (final - max_lr)
+
+
+def model_config(cfg: dict[str, Any]) -> ModelConfig:
+    """ModelConfig of a training config's ``model`` section (preset + explicit fields)."""
+    m = cfg["model"]
+    base = ModelConfig.from_name(m.get("variant", "final")).to_dict()
+    for key in ("sem_enc_layers", "learned_upsampler"):
+        if m.get(key) is not None:
+            base[key] = m[key]
+    return ModelConfig.from_dict(base)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"run.device is {name!r} but CUDA is not available")
+    return dev
+
+
+# -------------------------------------------------------------------------- the trainer
+class Trainer:
+    """Owns model, optimiser, data streams, caches and logs of one run."""
+
+    def __init__(self, cfg: dict[str, Any], run_dir: str | Path, resume: bool = False,
+                 max_iters: int | None = None) -> None:
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.dist = dist_utils.init_from_env(cfg["run"]["device"])
+        self.rank, self.world = self.dist.rank, self.dist.world_size
+        self.is_main = self.rank == 0
+        self.device = self.dist.device or resolve_device(cfg["run"]["device"])
+        if cfg["run"]["threads"]:
+            torch.set_num_threads(int(cfg["run"]["threads"]))
+        if cfg["run"]["deterministic"]:
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        # the schedule follows optim.iters; --max-iters only stops earlier (or later)
+        self.schedule_iters = int(cfg["optim"]["iters"])
+        self.total_iters = int(max_iters if max_iters is not None else self.schedule_iters)
+        self.batch = int(cfg["optim"]["batch_size"])
+        self.size = tuple(int(v) for v in cfg["data"]["size"])
+        self.iteration = 0
+        self.best: float | None = None
+        self.last_val: dict[str, Any] = {}
+
+        seed = int(cfg["seed"])
+        torch.manual_seed(seed)
+        np.random.seed(seed % 2**32)
+        random.seed(seed)
+        self.mcfg = model_config(cfg)
+        self.model = build_model(self.mcfg).to(self.device)
+        self.net = dist_utils.wrap_model(self.model, self.dist)
+        o = cfg["optim"]
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=lr_at(0, o["lr"], self.schedule_iters),
+            betas=tuple(o["betas"]), weight_decay=float(o["weight_decay"]))
+        self.gen = torch.Generator(device=self.device)
+        self.gen.manual_seed(seed * 1000 + self.rank + 1)
+        self.ar_cfg = ARConfig.from_dict(section_kwargs(cfg["ar"], ARConfig))
+        self.sa_cfg = SemAugConfig.from_dict(section_kwargs(cfg["sem_aug"], SemAugConfig))
+        self.cache = OccluderCache(self.sa_cfg.classes, self.sa_cfg.cache_size, self.device)
+        amp = cfg["run"]["amp"]
+        if amp == "fp16" and self.device.type != "cuda":
+            raise InputError("run.amp fp16 needs CUDA (use bf16 or none on CPU)")
+        self.amp_dtype = {"none": None, "bf16": torch.bfloat16, "fp16": torch.float16}[amp]
+        self.scaler = torch.amp.GradScaler("cuda", enabled=amp == "fp16")
+
+        self.semantics = ("required" if self.mcfg.uses_semantics or cfg["sem_aug"]["enabled"]
+                          else "optional")
+        self.stages = sorted(cfg["data"]["stages"], key=lambda s: int(s.get("start", 0)))
+        self.train_sets = [build_dataset(s["dataset"], self.size, self.semantics)
+                           for s in self.stages]  # built now: a bad dataset fails at start
+        self.val_sets = []
+        if self.is_main:
+            for i, spec in enumerate(cfg["data"]["val"]):
+                name = spec.get("name", f"val{i}")
+                spec = {k: v for k, v in spec.items() if k != "name"}
+                self.val_sets.append((name, build_dataset(spec, self.size, "optional", True)))
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        if resume:
+            self._load_state()
+        elif self.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            save_config(cfg, self.run_dir / "config.yaml")
+        self.writer = None
+        if self.is_main and cfg["run"]["tensorboard"]:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.iteration)
+        self._loader_stage = -1
+        self._loader_iter = None
+
+    # --------------------------------------------------------------------- data stream
+    def _stage_index(self, it: int) -> int:
+        idx = 0
+        for i, s in enumerate(self.stages):
+            if it >= int(s.get("start", 0)):
+                idx = i
+        return idx
+
+    def _next_batch(self) -> dict[str, torch.Tensor]:
+        st = self._stage_index(self.iteration)
+        if st != self._loader_stage:
+            self._loader_stage = st
+            start = self.iteration - int(self.stages[st].get("start", 0))
+            view = TrainView(self.train_sets[st], seed=int(self.cfg["seed"]) * 7919 + st,
+                             hflip=bool(self.cfg["data"]["hflip"]),
+                             swap=bool(self.cfg["data"]["swap"]))
+            workers = int(self.cfg["data"]["workers"])
+            loader = DataLoader(
+                view, batch_size=self.batch,
+                sampler=CounterSampler(start, self.batch, self.rank, self.world),
+                num_workers=workers, pin_memory=self.device.type == "cuda",
+                persistent_workers=False, prefetch_factor=2 if workers else None,
+                generator=torch.Generator().manual_seed(0))
+            self._loader_iter = iter(loader)
+        return next(self._loader_iter)
+
+    # ------------------------------------------------------------------------ one step
+    def _oh(self, sem: torch.Tensor | None) -> torch.Tensor | None:
+        return one_hot_labels(sem) if self.mcfg.uses_semantics and sem is not None else None
+
+    def _autocast(self):
+        if self.amp_dtype is None:
+            return nullcontext()
+        return torch.autocast(self.device.type, dtype=self.amp_dtype)
+
+    def _sync(self) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One optimisation step; returns losses and per-pass timings."""
+        it = self.iteration
+        c = self.cfg
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        img1 = batch["img1"].to(self.device, non_blocking=True).float() / 255.0
+        img2 = batch["img2"].to(self.device, non_blocking=True).float() / 255.0
+        sem1 = batch["sem1"].to(self.device, non_blocking=True)
+        sem2 = batch["sem2"].to(self.device, non_blocking=True)
+        self.net.train()
+        stage1 = it >= int(c["loss"]["stage1"])
+        lw = c["loss"]["weights_after" if stage1 else "weights_before"]
+        pcfg = PhotometricConfig(
+            level_weights=tuple(c["loss"]["level_weights"]),
+            smooth_weight=float(c["loss"]["smooth_weight"]),
+            smooth_alpha=float(c["loss"]["smooth_alpha"]),
+            with_backward=bool(c["loss"]["with_backward"]),
+            weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]), float(lw["census"])))
+        occ_mode = c["loss"]["occlusion_after" if stage1 else "occlusion_before"]
+        with self._autocast():
+            out = self.net(img1, img2, self._oh(sem1), self._oh(sem2), with_backward=True)
+        loss, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"], pcfg,
+                                       occlusion=occ_mode)
+        self._sync()
+        times["time/first_pass"] = time.perf_counter() - t0
+        logs = {"loss/photo": float(parts["photo"]), "loss/smooth": float(parts["smooth"]),
+                "occ/visible": float(parts["visible1"].mean())}
+        flow0 = out["flows_fw"][0].detach().float()
+        noc = parts["visible1"]
+        self._vis = {"img1": img1[:1], "flow": flow0[:1], "occ": 1 - noc[:1]}
+        if c["ar"]["enabled"] and it >= int(c["ar"]["start"]):
+            t1 = time.perf_counter()
+            t = ar_transform(img1, img2, sem1, sem2, flow0, noc, self.ar_cfg, self.gen)
+            with self._autocast():
+                out2 = self.net(t["img1"], t["img2"], self._oh(t["sem1"]), self._oh(t["sem2"]))
+            l_ar = ar_loss(out2["flows_fw"][0], t["flow"], t["valid"])
+            loss = loss + float(c["ar"]["weight"]) * l_ar
+            logs["loss/ar"] = float(l_ar.detach())
+            logs["occ/ar_valid"] = float(t["valid"].mean())
+            self._vis["ar_img1"] = t["img1"][:1]
+            self._sync()
+            times["time/ar_pass"] = time.perf_counter() - t1
+        if c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"]):
+            t1 = time.perf_counter()
+            sa = semantic_augment(img1, img2, sem1, sem2, flow0, noc, self.cache, self.sa_cfg,
+                                  self.gen)
+            if sa is not None:
+                with self._autocast():
+                    out3 = self.net(sa["img1"], sa["img2"], self._oh(sa["sem1"]),
+                                    self._oh(sa["sem2"]))
+                l_aug = masked_flow_l1(out3["flows_fw"][0], sa["flow"], sa["valid"])
+                loss = loss + float(c["sem_aug"]["weight"]) * l_aug
+                logs["loss/aug"] = float(l_aug.detach())
+                self._vis["aug_img1"] = sa["img1"][:1]
+            self.cache.add_batch(img1, sem1, flow0, self.sa_cfg, self.gen)
+            for cls in self.cache.classes:
+                logs[f"cache/{cls}"] = float(self.cache.size(cls))
+            self._sync()
+            times["time/sem_pass"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        lr = lr_at(it, c["optim"]["lr"], self.schedule_iters)
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(self.optimizer)
+        gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(),
+                                               float(c["optim"]["grad_clip"]))
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        self._sync()
+        times["time/backward"] = time.perf_counter() - t1
+        logs.update({"loss/total": float(loss.detach()), "lr": lr, "grad_norm": float(gnorm),
+                     "stage": float(self.stage_of(it))})
+        logs.update(times)
+        return logs
+
+    def stage_of(self, it: int) -> int:
+        """0 before stage 1, 1 from stage 1 (census + AR), 2 from semantic augmentation."""
+        c = self.cfg
+        if c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"]):
+            return 2
+        return 1 if it >= int(c["loss"]["stage1"]) else 0
+
+    # ------------------------------------------------------------------------ training
+    def train(self) -> dict[str, Any]:
+        """Run until `total_iters`; returns the last validation metrics."""
+        r = self.cfg["run"]
+        bar = None
+        if self.is_main and r["progress"]:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.total_iters, initial=self.iteration, dynamic_ncols=True,
+                       desc=self.cfg["name"])
+        log_fh = open(self.run_dir / "train.log", "a") if self.is_main else None  # noqa: SIM115
+        try:
+            if log_fh:
+                log_fh.write(f"# start at iteration {self.iteration} / {self.total_iters}, "
+                             f"world {self.world}, device {self.device}, "
+                             f"model {self.mcfg.name}\n")
+            while self.iteration < self.total_iters:
+                t0 = time.perf_counter()
+                batch = self._next_batch()
+                t_data = time.perf_counter() - t0
+                logs = self.step(batch)
+                logs["time/data"] = t_data
+                logs["time/iteration"] = time.perf_counter() - t0
+                self.iteration += 1
+                it = self.iteration
+                if not all(math.isfinite(v) for v in logs.values()):
+                    raise InputError(f"non-finite loss at iteration {it}: {logs}")
+                if self.is_main:
+                    self._log(logs, it, log_fh, bar)
+                if it % int(r["val_every"]) == 0 or it == self.total_iters:
+                    self._validate_and_track(it)
+                if it % int(r["ckpt_every"]) == 0 or it == self.total_iters:
+                    self.save()
+        finally:
+            if bar:
+                bar.close()
+            if log_fh:
+                log_fh.close()
+            if self.writer:
+                self.writer.flush()
+        return self.last_val
+
+    def _log(self, logs: dict[str, float], it: int, log_fh, bar) -> None:
+        r = self.cfg["run"]
+        if bar:
+            bar.update(1)
+            bar.set_postfix(loss=f"{logs['loss/total']:.4f}", stage=int(logs["stage"]),
+                            refresh=False)
+        if it % int(r["log_every"]) == 0 or it == self.total_iters:
+            rec = {"iteration": it, **{k: round(v, 8) for k, v in logs.items()}}
+            with open(self.run_dir / "metrics.jsonl", "a") as fh:
+                fh.write(json.dumps(rec) + "\n")
+            if log_fh:
+                txt = " ".join(f"{k}={v:.5g}" for k, v in logs.items() if not k.startswith("time"))
+                log_fh.write(f"it {it} {txt} t={logs['time/iteration']:.3f}s\n")
+                log_fh.flush()
+            if self.writer:
+                for k, v in logs.items():
+                    self.writer.add_scalar(k, v, it)
+        if self.writer and int(r["image_every"]) and it % int(r["image_every"]) == 0:
+            self._log_images(it)
+
+    def _log_images(self, it: int) -> None:
+        from semarflow_core.flow_viz import flow_to_color
+
+        v = self._vis
+        self.writer.add_image("sample/img1", v["img1"][0].clamp(0, 1), it)
+        color = flow_to_color(v["flow"][0].permute(1, 2, 0).cpu().numpy())
+        self.writer.add_image("sample/flow", color, it, dataformats="HWC")
+        self.writer.add_image("sample/occlusion", v["occ"][0], it)
+        for key in ("ar_img1", "aug_img1"):
+            if key in v:
+                self.writer.add_image(f"augmented/{key}", v[key][0].clamp(0, 1), it)
+
+    # ---------------------------------------------------------------------- validation
+    @torch.no_grad()
+    def validate(self) -> dict[str, Any]:
+        """Metrics (semarflow_core.metrics) on every validation set; keys 'name/metric'."""
+        from semarflow_core.metrics import aggregate, evaluate_pair
+
+        self.model.eval()
+        results: dict[str, Any] = {}
+        limit = int(self.cfg["run"]["val_max_pairs"])
+        for name, ds in self.val_sets:
+            per_pair = []
+            n = len(ds) if not limit else min(limit, len(ds))
+            for i in range(n):
+                item = ds[i]
+                img1 = item["img1"][None].to(self.device).float() / 255.0
+                img2 = item["img2"][None].to(self.device).float() / 255.0
+                s1, s2 = item["sem1"][None].to(self.device), item["sem2"][None].to(self.device)
+                with self._autocast():
+                    flow = self.model(img1, img2, self._oh(s1), self._oh(s2))["flows_fw"][0]
+                flow = flow.float()
+                gh, gw = item["flow"].shape[:2]
+                h, w = flow.shape[-2:]
+                if (gh, gw) != (h, w):
+                    flow = F.interpolate(flow, size=(gh, gw), mode="bilinear",
+                                         align_corners=True)
+                    flow = flow * torch.tensor([gw / w, gh / h], device=flow.device).view(
+                        1, 2, 1, 1)
+                pred = flow[0].permute(1, 2, 0).cpu().numpy()
+                sem = item.get("sem_orig") if ds.has_semantics else None
+                per_pair.append(evaluate_pair(pred, item["flow"], item["valid_occ"],
+                                              item.get("valid_noc"), item.get("obj_map"), sem))
+            agg = aggregate(per_pair)
+            for k, v in agg.items():
+                if isinstance(v, (int, float)):
+                    results[f"{name}/{k}"] = float(v)
+        return results
+
+    def _validate_and_track(self, it: int) -> None:
+        if not self.is_main or not self.val_sets:
+            return
+        t0 = time.perf_counter()
+        res = self.validate()
+        self.last_val = res
+        with open(self.run_dir / "metrics.jsonl", "a") as fh:
+            fh.write(json.dumps({"iteration": it, "validation": res}) + "\n")
+        if self.writer:
+            for k, v in res.items():
+                self.writer.add_scalar(f"val/{k}", v, it)
+            self.writer.add_scalar("time/validation", time.perf_counter() - t0, it)
+        key = f"{self.val_sets[0][0]}/{self.cfg['run']['best_metric']}"
+        if key in res and (self.best is None or res[key] < self.best):
+            self.best = res[key]
+            self._save_model(self.ckpt_dir / "best.pt", {"best": {key: res[key]}})
+
+    # --------------------------------------------------------------------- checkpoints
+    def _metadata(self) -> dict[str, Any]:
+        return {"iteration": self.iteration, "stage": self.stage_of(self.iteration),
+                "config_name": self.cfg["name"], "image_size": list(self.size),
+                "validation": self.last_val, "trainer": "semarflow train"}
+
+    def _save_model(self, path: Path, extra: dict[str, Any] | None = None) -> None:
+        meta = self._metadata()
+        meta.update(extra or {})
+        save_checkpoint(path, self.mcfg, self.model.state_dict(), meta)
+
+    def state_dict(self) -> dict[str, Any]:
+        np_state = np.random.get_state()
+        rng = {
+            "python": random.getstate(),
+            "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)),
+                      int(np_state[2]), int(np_state[3]), float(np_state[4])],
+            "torch": torch.get_rng_state(),
+            "gen": self.gen.get_state(),
+        }
+        if torch.cuda.is_available():
+            rng["cuda"] = torch.cuda.get_rng_state_all()
+        return {
+            "version": STATE_VERSION,
+            "iteration": self.iteration,
+            "world_size": self.world,
+            "rank": self.rank,
+            "best": self.best,
+            "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
+            "optimizer": self.optimizer.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "rng": rng,
+            "cache": self.cache.state_dict(),
+            "model_config": self.mcfg.to_dict(),
+        }
+
+    def save(self) -> None:
+        """Trainer state (every rank) + model checkpoint (rank 0), all atomic."""
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        state = self.state_dict()
+        with atomic_write(self.ckpt_dir / f"state_rank{self.rank}.pt") as tmp:
+            torch.save(state, tmp)
+        if self.is_main:
+            self._save_model(self.ckpt_dir / "last.pt")
+            keep = int(self.cfg["run"]["keep_every"])
+            if keep and self.iteration % keep == 0:
+                self._save_model(self.ckpt_dir / f"iter_{self.iteration:07d}.pt")
+
+    def _load_state(self) -> None:
+        path = self.ckpt_dir / f"state_rank{self.rank}.pt"
+        if not path.is_file():
+            raise CheckpointError(f"{path}: missing (trainer state to resume from expected)")
+        try:
+            st = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise CheckpointError(f"{path}: cannot load trainer state ({exc})") from None
+        if st.get("version") != STATE_VERSION or st.get("world_size") != self.world:
+            raise CheckpointError(f"{path}: saved with world size {st.get('world_size')}, "
+                                  f"resuming with {self.world} (or wrong version)")
+        if st["model_config"] != self.mcfg.to_dict():
+            raise CheckpointError(f"{path}: model config {st['model_config']} differs from "
+                                  f"the run's {self.mcfg.to_dict()}")
+        self.model.load_state_dict(st["model"])
+        self.optimizer.load_state_dict(st["optimizer"])
+        self.scaler.load_state_dict(st["scaler"])
+        self.cache.load_state_dict(st["cache"])
+        self.iteration = int(st["iteration"])
+        self.best = st["best"]
+        rng = st["rng"]
+        random.setstate(rng["python"])
+        n = rng["numpy"]
+        np.random.set_state((n[0], n[1].numpy().astype(np.uint32), n[2], n[3], n[4]))
+        torch.set_rng_state(rng["torch"])
+        self.gen.set_state(rng["gen"])
+        if "cuda" in rng and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+
+
+def _check_run_dir(path: Path) -> None:
+    if not (path / "config.yaml").is_file():
+        raise DatasetError(f"{path}: not a run directory (config.yaml expected)")
+
+
+def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
+                 resume: str | Path | None = None, max_iters: int | None = None,
+                 overrides: list[str] | None = None) -> dict[str, Any]:
+    """Entry point of `semarflow train` (and of torchrun workers)."""
+    from training.config import load_config
+
+    if resume is not None:
+        run_dir = Path(resume)
+        _check_run_dir(run_dir)
+        cfg = load_config(run_dir / "config.yaml", overrides)
+    else:
+        if config is None:
+            raise InputError("a config is required")
+        cfg = config
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = Path(out) if out else Path("runs") / f"{cfg['name']}-{stamp}"
+    trainer = Trainer(cfg, run_dir, resume=resume is not None, max_iters=max_iters)
+    try:
+        result = trainer.train()
+    finally:
+        dist_utils.cleanup()
+    return {"run_dir": str(run_dir), "iteration": trainer.iteration, "validation": result}
+
+
+def env_world_size() -> int:
+    return int(os.environ.get("WORLD_SIZE", "1"))
