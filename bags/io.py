@@ -227,16 +227,31 @@ class BagReader:
             try:
                 if self._r.is2 and c.msgdef.data and c.digest:
                     return CopySpec(c.msgtype, c.msgdef.data, c.digest, qos, None)
+                jazzy = jazzy_typestore()
+                if not self._r.is2 and c.msgtype in jazzy.types:
+                    # ROS 1 message of a type ROS 2 also has: rebuild it as the Jazzy type
+                    # (fields matched by name; ROS 1 only fields such as Header.seq dropped)
+                    msgdef, _ = jazzy.generate_msgdef(c.msgtype, ros_version=2)
+                    digest = jazzy.hash_rihs01(c.msgtype)
+                    cls = jazzy.types[c.msgtype]
+
+                    def convert(raw: bytes, t: str = c.msgtype, cls: Any = cls, src: Any = ts,
+                                dst: Any = jazzy) -> bytes:
+                        msg = _rebuild(src.deserialize_ros1(raw, t), cls, dst)
+                        return bytes(dst.serialize_cdr(msg, t))
+
+                    return CopySpec(c.msgtype, msgdef, digest, qos, convert)
                 msgdef, _ = ts.generate_msgdef(c.msgtype, ros_version=2)
                 digest = ts.hash_rihs01(c.msgtype)
             except Exception as exc:
                 raise BagError(
                     f"{self.path}: topic {topic}: cannot copy type {c.msgtype}: {_one_line(exc)}"
                 ) from None
-            convert = None
+            to_cdr = None
             if not self._r.is2:
-                convert = lambda raw, t=c.msgtype, s=ts: s.ros1_to_cdr(raw, t)  # noqa: E731
-            return CopySpec(c.msgtype, msgdef, digest, qos, convert)
+                to_cdr = lambda raw, t=c.msgtype, s=ts: bytes(s.serialize_cdr(  # noqa: E731
+                    s.deserialize_ros1(raw, t), t))
+            return CopySpec(c.msgtype, msgdef, digest, qos, to_cdr)
         raise BagError(f"{self.path}: topic {topic} not in bag")
 
     # -- messages -----------------------------------------------------------------
@@ -300,6 +315,21 @@ class BagReader:
         self.skipped[topic] += 1
         if len(self.first_errors) < 5:
             self.first_errors.append(line)
+
+
+def _rebuild(src: Any, cls: Any, store: Any) -> Any:
+    """Copy message `src` into the dataclass `cls` of `store`, field by field by name."""
+    import dataclasses
+
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        value = getattr(src, f.name)
+        if dataclasses.is_dataclass(value):
+            value = _rebuild(value, store.types[value.__msgtype__], store)
+        elif isinstance(value, list) and value and dataclasses.is_dataclass(value[0]):
+            value = [_rebuild(v, store.types[v.__msgtype__], store) for v in value]
+        kwargs[f.name] = value
+    return cls(**kwargs)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -218,3 +218,53 @@ def test_replay_real_model_cli(tmp_path: Path, capsys) -> None:
     assert len(flows) == 2 and all(np.isfinite(f).all() for f in flows)
     side = json.loads((out / METRICS_FILE).read_text())
     assert side["pairs_evaluated"] == 2 and side["metrics"]["EPE_all"] > 0
+
+
+def test_foreign_types_are_copied_and_ros1_bags_read(tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Writer as Ros1Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    # a message type no type store knows: copied with its embedded definition
+    ts = get_typestore(Stores.EMPTY)
+    ts.register(get_types_from_msg("int32 x\nstring name", "my_msgs/msg/Foo"))
+    foo = ts.types["my_msgs/msg/Foo"](x=42, name="hello")
+    msgdef, _ = ts.generate_msgdef("my_msgs/msg/Foo", ros_version=2)
+    src = _bag(tmp_path, n=3)
+    mixed = tmp_path / "mixed"
+    with BagReader(src) as r, BagWriter(mixed) as w:
+        for m in r.messages(decode=False):
+            w.copy(r.copy_spec(m.topic), m.topic, m.raw, m.log_time_ns)
+        w.write_raw("/foo", "my_msgs/msg/Foo", ts.serialize_cdr(foo, "my_msgs/msg/Foo"), T0_NS,
+                    msgdef=msgdef, digest=ts.hash_rihs01("my_msgs/msg/Foo"))
+    out = tmp_path / "out"
+    s = replay_bag(mixed, out, estimator=OracleEstimator(), copy_input=True, progress=False)
+    assert s.pairs_processed == 2
+    got = _read(out)
+    (f,) = got["/foo"]
+    assert f.msgtype == "my_msgs/msg/Foo" and f.msg.x == 42 and f.msg.name == "hello"
+
+    # ROS 1 input bag (rosbags AnyReader), copied into a ROS 2 bag
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
+    rgbs, sems, _ = translation_frames(3, SIZE, SHIFT)
+    bag1 = tmp_path / "old.bag"
+    Image, Header, Time = (ros1.types[t] for t in (
+        "sensor_msgs/msg/Image", "std_msgs/msg/Header", "builtin_interfaces/msg/Time"))
+    with Ros1Writer(bag1) as w:
+        ci = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=ros1)
+        cs = w.add_connection("/camera/semantic", "sensor_msgs/msg/Image", typestore=ros1)
+        for t in range(3):
+            stamp = T0_NS + t * 100_000_000
+            hdr = Header(seq=t, stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
+                         frame_id="cam")
+            for conn, arr, enc in ((ci, rgbs[t], "rgb8"), (cs, sems[t], "mono8")):
+                msg = Image(header=hdr, height=SIZE[0], width=SIZE[1], encoding=enc,
+                            is_bigendian=0, step=arr.strides[0], data=arr.reshape(-1))
+                w.write(conn, stamp, ros1.serialize_ros1(msg, "sensor_msgs/msg/Image"))
+    s = replay_bag(bag1, tmp_path / "from_ros1", estimator=OracleEstimator(), copy_input=True,
+                   progress=False)
+    assert s.pairs_processed == 2 and s.copied_messages == 6
+    got = _read(tmp_path / "from_ros1")
+    img = got["/camera/image_raw"][2].msg
+    np.testing.assert_array_equal(img.data.reshape(*SIZE, 3), rgbs[2])
+    assert [header_stamp_ns(m.msg) for m in got["/semarflow/flow"]] == [
+        T0_NS + 100_000_000, T0_NS + 200_000_000]
