@@ -53,6 +53,8 @@ class PairResult:
     motion_boundary: np.ndarray
     occlusion: np.ndarray | None
     metrics: dict[str, Any] | None = None
+    gt_flow: np.ndarray | None = None  # ground truth (invalid pixels zero), when the bag has it
+    gt_valid: np.ndarray | None = None
 
 
 @dataclass
@@ -263,6 +265,7 @@ def replay_bag(
             for r in list(summary.results):
                 if r.stamp_ns == stamp:
                     r.metrics = _plain(res)
+                    r.gt_flow, r.gt_valid = gt_clean, valid
 
         def on_gt(stamp: int, gt: np.ndarray) -> None:
             if stamp in pred_pending:
