@@ -179,7 +179,7 @@ def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray
         else:
             if not np.isfinite(umin):
                 continue
-            a, b = np.searchsorted(vs, [vmin - 1.0, vmax + 1.0])
+            a, b = np.searchsorted(vs, np.array([vmin - 1.0, vmax + 1.0], vs.dtype))
             if a >= b:
                 continue
             inside = (us[a:b] >= umin - 1.0) & (us[a:b] <= umax + 1.0)

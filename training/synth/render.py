@@ -26,8 +26,11 @@ from .raycast import NEAR, Hits, cast_grid, cast_points, world_dirs
 
 F32 = np.float32
 SKY_TRAIN_ID = 10
-_FACE_N = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],
-                    [0, 0, 1], [0, 0, 1]], F32)
+# per face code (box +x, -x, +y, -y, +z, -z, ellipsoid, ground): local normal, texture axis
+_FACE_NX = np.array([1, -1, 0, 0, 0, 0, 0, 0], F32)
+_FACE_NY = np.array([0, 0, 1, -1, 0, 0, 0, 0], F32)
+_FACE_NZ = np.array([0, 0, 0, 0, 1, -1, 0, 1], F32)
+_FACE_AXIS = np.array([0, 0, 1, 1, 2, 2, 1, 2], np.int8)
 _SUBPIXEL = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
 VIS_REL_TOL = 1e-3
 VIS_ABS_TOL = 1e-3
@@ -68,7 +71,7 @@ def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarra
         yhi = max(cy + rad, cy + rad - shift[1] * top)
         xlo = min(cx - rad, cx - rad - shift[0] * top)
         xhi = max(cx + rad, cx + rad - shift[0] * top)
-        a, b = np.searchsorted(ys, [ylo, yhi])
+        a, b = np.searchsorted(ys, np.array([ylo, yhi], ys.dtype))
         if a >= b:
             continue
         cand = order[a:b]
@@ -120,17 +123,13 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     ddx, ddy, ddz = dx[hi], dy[hi], dz[hi]
     o = pose.origin().astype(F32)
     wx, wy, wz = o[0] + t * ddx, o[1] + t * ddy, o[2] + t * ddz
-    c, s = table.cos[pid].astype(F32), table.sin[pid].astype(F32)
-    cen = table.center[pid].astype(F32)
-    rx, ry, rz = wx - cen[:, 0], wy - cen[:, 1], wz - cen[:, 2]
+    c, s, ccx, ccy, ccz, hx, hy, hz = np.take(table.geo, pid, axis=1)
+    rx, ry, rz = wx - ccx, wy - ccy, wz - ccz
     lx, ly, lz = c * rx + s * ry, c * ry - s * rx, rz
-    half = table.half[pid].astype(F32)
-    nl = _FACE_N[face]
-    nlx, nly, nlz = nl[:, 0].copy(), nl[:, 1].copy(), nl[:, 2].copy()
-    ell = face == 6
-    if ell.any():
-        gx, gy, gz = (lx[ell] / half[ell, 0] ** 2, ly[ell] / half[ell, 1] ** 2,
-                      lz[ell] / half[ell, 2] ** 2)
+    nlx, nly, nlz = _FACE_NX[face], _FACE_NY[face], _FACE_NZ[face]
+    ell = np.flatnonzero(face == 6)
+    if ell.size:
+        gx, gy, gz = lx[ell] / hx[ell] ** 2, ly[ell] / hy[ell] ** 2, lz[ell] / hz[ell] ** 2
         gn = np.sqrt(gx * gx + gy * gy + gz * gz)
         nlx[ell], nly[ell], nlz[ell] = gx / gn, gy / gn, gz / gn
     nwx, nwy, nwz = c * nlx - s * nly, s * nlx + c * nly, nlz
@@ -145,9 +144,9 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
         mx, my, mz = t * (ex - ddx * q), t * (ey - ddy * q), t * (ez - ddz * q)
         feet.append((np.abs(c * mx + s * my), np.abs(c * my - s * mx), np.abs(mz)))
     fl = [feet[0][i] + feet[1][i] for i in range(3)]  # footprint extent per local axis
-    axis = np.where(face < 6, face // 2, np.where(ell, 1, 2))
-    a = np.where(axis == 0, ly + half[:, 1], lx + half[:, 0])
-    b = np.where(axis == 2, ly + half[:, 1], lz + half[:, 2])
+    axis = _FACE_AXIS[face]
+    a = np.where(axis == 0, ly + hy, lx + hx)
+    b = np.where(axis == 2, ly + hy, lz + hz)
     fa = np.where(axis == 0, fl[1], fl[0])
     fb = np.where(axis == 2, fl[1], fl[2])
     lim = F32(100.0)
@@ -156,13 +155,11 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     mat = table.material[pid]
     alb = np.empty((hi.size, 3), F32)
     hsem = table.train_id[pid].copy()
-    for m in np.unique(mat):
+    samples = {"a": a, "b": b, "fa": fa, "fb": fb, "lx": lx, "ly": ly, "lz": lz, "face": face,
+               "wx": wx, "wy": wy, "hx": hx, "hy": hy, "hz": hz}
+    for m in np.flatnonzero(np.bincount(mat, minlength=sc.NUM_MATERIALS)):
         sel = np.flatnonzero(mat == m)
-        p = pid[sel]
-        surf = tx.Surf(a=a[sel], b=b[sel], fa=fa[sel], fb=fb[sel], lx=lx[sel], ly=ly[sel],
-                       lz=lz[sel], face=face[sel], half=half[sel], color=table.color[p],
-                       color2=table.color2[p], params=table.params[p],
-                       seed=table.tex_seed[p], wx=wx[sel], wy=wy[sel])
+        surf = tx.Surf(sel, pid[sel], samples, table)
         if m == sc.M_GROUND:
             alb[sel], hsem[sel] = tx.ground(surf, scene.ground)
         else:

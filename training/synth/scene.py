@@ -182,6 +182,12 @@ class PrimTable:
     obj: np.ndarray
     obj_pose: np.ndarray
     obj_moving: np.ndarray
+    geo: np.ndarray = None  # 8 x P float32 rows: cos, sin, cx, cy, cz, hx, hy, hz
+
+    def __post_init__(self) -> None:
+        if self.geo is None:
+            self.geo = np.stack([self.cos, self.sin, *self.center.T, *self.half.T]).astype(
+                np.float32)
 
     @classmethod
     def build(cls, scene: Scene, t: float) -> PrimTable:

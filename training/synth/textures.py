@@ -11,8 +11,6 @@ bit-identical across machines.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from . import scene as sc
@@ -33,25 +31,45 @@ _STRIDE = _N + 1
 def _offsets(seed) -> tuple[np.ndarray, np.ndarray]:
     """Per-seed lattice offsets (decorrelate textures of different objects/octaves)."""
     s = np.asarray(seed, np.int64)
-    return (s * 0x9E3779B1 >> 11) & 255, (s * 0x85EBCA77 >> 13) & 255
+    return (((s * 0x9E3779B1) >> 11) & 255).astype(np.int32), (
+        ((s * 0x85EBCA77) >> 13) & 255).astype(np.int32)
+
+
+class Seeds:
+    """Lattice offsets of many samples at once (one texture seed per sample), computed
+    once per material call; `seeds + k` derives the offsets of sub-texture k."""
+
+    def __init__(self, seed: np.ndarray) -> None:
+        self.ox, self.oy = _offsets(seed)
+
+    def take(self, idx: np.ndarray) -> Seeds:
+        out = Seeds.__new__(Seeds)
+        out.ox, out.oy = self.ox[idx], self.oy[idx]
+        return out
+
+    def __add__(self, k: int) -> Seeds:
+        out = Seeds.__new__(Seeds)
+        kx, ky = _offsets(k)
+        out.ox, out.oy = self.ox + kx, self.oy + ky
+        return out
 
 
 def _base(ix: np.ndarray, iy: np.ndarray, seed) -> np.ndarray:
-    ox, oy = _offsets(seed)
+    ox, oy = (seed.ox, seed.oy) if isinstance(seed, Seeds) else _offsets(seed)
     return ((ix + ox) & 255) + ((iy + oy) & 255) * _STRIDE
 
 
-def cell_random(ix: np.ndarray, iy: np.ndarray, seed: np.ndarray | int) -> np.ndarray:
+def cell_random(ix: np.ndarray, iy: np.ndarray, seed) -> np.ndarray:
     """One random value in [0, 1) per integer cell (ix, iy) (period 256 cells)."""
-    return _TABLE[_base(ix.astype(np.int64) * 7 + (iy.astype(np.int64) >> 8) * 13,
-                        iy.astype(np.int64), seed)]
+    ix, iy = ix.astype(np.int32), iy.astype(np.int32)
+    return _TABLE[_base(ix * 7 + (iy >> 8) * 13, iy, seed)]
 
 
 def noise2(x: np.ndarray, y: np.ndarray, seed: np.ndarray | int) -> np.ndarray:
     """2-D value noise in [0, 1) with smoothstep interpolation (period 256 lattice cells)."""
     fx, fy = np.floor(x), np.floor(y)
     tx, ty = (x - fx).astype(F32), (y - fy).astype(F32)
-    b = _base(fx.astype(np.int64), fy.astype(np.int64), seed)
+    b = _base(fx.astype(np.int32), fy.astype(np.int32), seed)
     tx = tx * tx * (F32(3.0) - F32(2.0) * tx)
     ty = ty * ty * (F32(3.0) - F32(2.0) * ty)
     v00, v10 = _TABLE[b], _TABLE[b + 1]
@@ -66,10 +84,9 @@ def noise3(x: np.ndarray, y: np.ndarray, z: np.ndarray, seed: np.ndarray | int) 
     fz = np.floor(z)
     tz = (z - fz).astype(F32)
     tz = tz * tz * (F32(3.0) - F32(2.0) * tz)
-    iz = fz.astype(np.int64)
-    s = np.asarray(seed, np.int64)
-    n0 = noise2(x + (iz * 37 & 255), y + (iz * 91 & 255), s)
-    n1 = noise2(x + ((iz + 1) * 37 & 255), y + ((iz + 1) * 91 & 255), s)
+    iz = fz.astype(np.int32)
+    n0 = noise2(x + (iz * 37 & 255), y + (iz * 91 & 255), seed)
+    n1 = noise2(x + ((iz + 1) * 37 & 255), y + ((iz + 1) * 91 & 255), seed)
     return n0 + tz * (n1 - n0)
 
 
@@ -78,34 +95,39 @@ def _fade(foot: np.ndarray, freq: float) -> np.ndarray:
     return np.clip(F32(2.0) - F32(4.0 * freq) * foot, 0.0, 1.0)
 
 
+def _take(seed, idx: np.ndarray):
+    return seed.take(idx) if isinstance(seed, Seeds) else seed
+
+
+def _octaves(coords: tuple[np.ndarray, ...], seed, foot: np.ndarray, freq: float,
+             octaves: int, gain: float, noise) -> np.ndarray:
+    """Sum of faded octaves; an octave is evaluated only on the samples it reaches."""
+    total = np.zeros(coords[0].shape, F32)
+    amp, norm = 1.0, 0.0
+    for o in range(octaves):
+        w = _fade(foot, freq)
+        live = np.flatnonzero(w > 0)
+        f = F32(freq)
+        if live.size == w.size:
+            total += F32(amp) * w * (noise(*(c * f for c in coords), seed + 101 * o) - F32(0.5))
+        elif live.size:
+            n = noise(*(c[live] * f for c in coords), _take(seed, live) + 101 * o)
+            total[live] += F32(amp) * w[live] * (n - F32(0.5))
+        norm += amp
+        amp *= gain
+        freq *= 2.0
+    return total / F32(norm)
+
+
 def fbm2(x: np.ndarray, y: np.ndarray, seed, foot: np.ndarray, freq: float,
          octaves: int = 4, gain: float = 0.5) -> np.ndarray:
     """Band-limited fractal value noise around 0 (roughly in [-0.5, 0.5])."""
-    total = np.zeros(x.shape, F32)
-    amp, norm = 1.0, 0.0
-    for o in range(octaves):
-        w = _fade(foot, freq)
-        if np.any(w > 0):
-            n = noise2(x * F32(freq), y * F32(freq), seed + 101 * o)
-            total += F32(amp) * w * (n - F32(0.5))
-        norm += amp
-        amp *= gain
-        freq *= 2.0
-    return total / F32(norm)
+    return _octaves((x, y), seed, foot, freq, octaves, gain, noise2)
 
 
 def fbm3(x, y, z, seed, foot, freq: float, octaves: int = 3, gain: float = 0.5) -> np.ndarray:
-    total = np.zeros(x.shape, F32)
-    amp, norm = 1.0, 0.0
-    for o in range(octaves):
-        w = _fade(foot, freq)
-        if np.any(w > 0):
-            f = F32(freq)
-            total += F32(amp) * w * (noise3(x * f, y * f, z * f, seed + 101 * o) - F32(0.5))
-        norm += amp
-        amp *= gain
-        freq *= 2.0
-    return total / F32(norm)
+    """3-D version of fbm2 (for curved surfaces such as tree crowns)."""
+    return _octaves((x, y, z), seed, foot, freq, octaves, gain, noise3)
 
 
 def pulse(x: np.ndarray, period, width, foot: np.ndarray, offset=0.0) -> np.ndarray:
@@ -144,31 +166,35 @@ def mix(c0: np.ndarray, c1: np.ndarray, w: np.ndarray) -> np.ndarray:
     return c0 + (c1 - c0) * w[:, None]
 
 
-@dataclass
 class Surf:
-    """Samples on surfaces of one material: texture coordinates (a, b) in metres on the
-    hit face with footprints (fa, fb), local hit point (lx, ly, lz), face code, half
-    extents and the primitive's material parameters, and the world hit point."""
+    """Samples on surfaces of one material, gathered lazily on first use: texture
+    coordinates (a, b) in metres on the hit face with footprints (fa, fb), local hit point
+    (lx, ly, lz), face code, half extents (half, n x 3), world hit point (wx, wy), and the
+    primitive's color, color2, params and seed (`Seeds`)."""
 
-    a: np.ndarray
-    b: np.ndarray
-    fa: np.ndarray
-    fb: np.ndarray
-    lx: np.ndarray
-    ly: np.ndarray
-    lz: np.ndarray
-    face: np.ndarray
-    half: np.ndarray
-    color: np.ndarray
-    color2: np.ndarray
-    params: np.ndarray
-    seed: np.ndarray
-    wx: np.ndarray
-    wy: np.ndarray
+    _SAMPLE = ("a", "b", "fa", "fb", "lx", "ly", "lz", "face", "wx", "wy")
 
-    @property
-    def foot(self) -> np.ndarray:
-        return np.maximum(self.fa, self.fb)
+    def __init__(self, sel: np.ndarray, pid: np.ndarray, samples: dict[str, np.ndarray],
+                 table: sc.PrimTable) -> None:
+        self._sel, self._pid, self._samples, self._table = sel, pid, samples, table
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if name in self._SAMPLE:
+            value = self._samples[name][self._sel]
+        elif name == "half":
+            value = np.stack([self._samples[h][self._sel] for h in ("hx", "hy", "hz")], 1)
+        elif name in ("color", "color2", "params"):
+            value = getattr(self._table, name)[self._pid]
+        elif name == "seed":
+            value = Seeds(self._table.tex_seed[self._pid])
+        elif name == "foot":
+            value = np.maximum(self.fa, self.fb)
+        else:
+            raise AttributeError(name)
+        self.__dict__[name] = value
+        return value
 
 
 def _grey(v) -> np.ndarray:
@@ -182,41 +208,44 @@ def _tint(color: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
     """Road (asphalt, lane markings, zebra) or terrain; returns albedo and trainIds."""
-    x, y, f = s.wx, s.wy, s.foot
-    road = (x >= g.road_left) & (x <= g.road_right)
+    road = (s.wx >= g.road_left) & (s.wx <= g.road_right)
     if g.has_crossing:
-        road |= (y >= g.cross_y0) & (y <= g.cross_y1)
+        road |= (s.wy >= g.cross_y0) & (s.wy <= g.cross_y1)
+    alb = np.empty((road.size, 3), F32)
+    ri, ti = np.flatnonzero(road), np.flatnonzero(~road)
     seed = g.tex_seed
-    n1 = fbm2(x, y, seed, f, 0.15, 3)
-    grain = fbm2(x, y, seed + 7, f, 6.0, 3)
-    patch = np.clip((fbm2(x, y, seed + 13, f, 0.08, 2) + F32(0.05)) * F32(8.0), 0.0, 1.0)
-    asphalt = np.asarray(g.asphalt, F32)[None] * (
-        F32(1.0) + F32(0.35) * n1 + F32(0.25) * grain - F32(0.15) * patch)[:, None]
-    paint = np.zeros(x.shape, F32)
-    fx, fy = s.fa, s.fb
-    for xl, dashed in zip(g.lane_lines, g.dashed, strict=True):
-        line = band(x, xl - 0.075, xl + 0.075, fx)
-        if dashed:
-            line = line * pulse(y, 9.0, 3.0, fy)
-        paint = np.maximum(paint, line)
-    for xe in (g.road_left + 0.25, g.road_right - 0.25):
-        paint = np.maximum(paint, band(x, xe - 0.08, xe + 0.08, fx))
-    if g.has_crossing:
-        inside = band(y, g.cross_y0, g.cross_y1, fy)
-        paint = paint * (F32(1.0) - inside)
-        if g.zebra:
-            z = band(y, g.cross_y0 - 4.0, g.cross_y0 - 1.0, fy) * pulse(x, 1.0, 0.5, fx)
-            paint = np.maximum(paint, z * band(x, g.road_left, g.road_right, fx))
-    paint = paint * (F32(0.9) + F32(0.3) * grain)
-    alb_road = mix(asphalt, _grey(np.full(x.shape, 0.82, F32)), paint)
-    t1 = fbm2(x, y, seed + 21, f, 0.3, 4)
-    t2 = fbm2(x, y, seed + 29, f, 4.0, 3)
-    terrain = np.asarray(g.terrain, F32)[None] * (F32(1.0) + F32(0.8) * t1 + F32(0.6) * t2
-                                                   )[:, None]
-    dirt = np.clip(F32(0.5) + F32(3.0) * t1, 0.0, 1.0)
-    soil = np.array([[0.38, 0.32, 0.22]], F32) * np.ones_like(terrain)
-    terrain = mix(terrain, soil, dirt * F32(0.5))
-    alb = np.where(road[:, None], alb_road, terrain)
+    if ri.size:
+        x, y, fx, fy = s.wx[ri], s.wy[ri], s.fa[ri], s.fb[ri]
+        f = np.maximum(fx, fy)
+        n1 = fbm2(x, y, seed, f, 0.15, 3)
+        grain = fbm2(x, y, seed + 7, f, 6.0, 2)
+        patch = np.clip((fbm2(x, y, seed + 13, f, 0.08, 1) + F32(0.05)) * F32(8.0), 0.0, 1.0)
+        shade = F32(1.0) + F32(0.35) * n1 + F32(0.25) * grain - F32(0.15) * patch
+        paint = np.zeros(x.shape, F32)
+        for xl, dashed in zip(g.lane_lines, g.dashed, strict=True):
+            line = band(x, xl - 0.075, xl + 0.075, fx)
+            if dashed:
+                line = line * pulse(y, 9.0, 3.0, fy)
+            paint = np.maximum(paint, line)
+        for xe in (g.road_left + 0.25, g.road_right - 0.25):
+            paint = np.maximum(paint, band(x, xe - 0.08, xe + 0.08, fx))
+        if g.has_crossing:
+            paint = paint * (F32(1.0) - band(y, g.cross_y0, g.cross_y1, fy))
+            if g.zebra:
+                z = band(y, g.cross_y0 - 4.0, g.cross_y0 - 1.0, fy) * pulse(x, 1.0, 0.5, fx)
+                paint = np.maximum(paint, z * band(x, g.road_left, g.road_right, fx))
+        paint = paint * (F32(0.9) + F32(0.3) * grain)
+        asphalt = np.asarray(g.asphalt, F32)[None] * shade[:, None]
+        alb[ri] = mix(asphalt, _grey(np.full(x.shape, 0.82, F32)), paint)
+    if ti.size:
+        x, y, f = s.wx[ti], s.wy[ti], s.foot[ti]
+        t1 = fbm2(x, y, seed + 21, f, 0.3, 3)
+        t2 = fbm2(x, y, seed + 29, f, 4.0, 2)
+        terrain = np.asarray(g.terrain, F32)[None] * (F32(1.0) + F32(0.8) * t1
+                                                       + F32(0.6) * t2)[:, None]
+        dirt = np.clip(F32(0.5) + F32(3.0) * t1, 0.0, 1.0)
+        soil = np.array([[0.38, 0.32, 0.22]], F32) * np.ones_like(terrain)
+        alb[ti] = mix(terrain, soil, dirt * F32(0.5))
     return alb, np.where(road, 0, 9).astype(np.uint8)
 
 
@@ -235,7 +264,7 @@ def sidewalk(s: Surf) -> np.ndarray:
 
 
 def building(s: Surf) -> np.ndarray:
-    wall_n = fbm2(s.a, s.b, s.seed, s.foot, 0.7, 4)
+    wall_n = fbm2(s.a, s.b, s.seed, s.foot, 0.7, 3)
     alb = _tint(s.color, F32(0.3) * wall_n)
     brick = s.params[:, 3] > 0.5
     if brick.any():
@@ -329,8 +358,8 @@ def traffic_light(s: Surf) -> np.ndarray:
 
 def foliage(s: Surf) -> np.ndarray:
     f = s.foot
-    n1 = fbm3(s.lx, s.ly, s.lz, s.seed, f, 1.5, 3)
-    n2 = fbm3(s.lx, s.ly, s.lz, s.seed + 11, f, 9.0, 2)
+    n1 = fbm3(s.lx, s.ly, s.lz, s.seed, f, 1.5, 2)
+    n2 = fbm3(s.lx, s.ly, s.lz, s.seed + 11, f, 8.0, 2)
     leaves = np.clip(F32(0.5) + F32(2.5) * n2, 0.0, 1.0)
     col = mix(_tint(s.color2, F32(0.4) * n1), _tint(s.color, F32(0.5) * n1), leaves)
     return col
