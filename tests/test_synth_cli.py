@@ -53,9 +53,10 @@ def test_benchmark_layout_and_contents(bench):
 
 
 def test_same_seed_same_bytes(bench, tmp_path):
+    """Same seed -> byte-identical files, also when rendered by two worker processes."""
     again = tmp_path / "again"
     assert main(["synth", str(again), "--pairs", "2", "--seed", "7", "--size", SIZE,
-                 "--no-progress"]) == 0
+                 "--no-progress", "--jobs", "2"]) == 0
     assert _files(bench) == _files(again)
 
 

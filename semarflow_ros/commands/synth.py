@@ -54,6 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
                         help="exposure change + sensor noise (auto: on for --sequences, "
                         "off for benchmarks and bags)")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="render in N processes (same files as with one)")
     parser.add_argument("--force", action="store_true",
                         help="replace an existing output written by this tool")
     parser.add_argument("--no-progress", action="store_true", help="no progress output")
@@ -120,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--pairs/--split/--sequences need an OUT_DIR")
     if args.sequences is not None and args.pairs is not None:
         raise InputError("--pairs (benchmark) and --sequences are exclusive")
-    for name in ("pairs", "sequences", "length"):
+    for name in ("pairs", "sequences", "length", "jobs"):
         value = getattr(args, name)
         if value is not None and value < 1:
             raise InputError(f"--{name} must be >= 1, got {value}")
@@ -141,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             with staged_output(args.out_dir, args.force) as tmp:
                 write_sequences(tmp, seeds, length, size, noise=noise,
                                 val_fraction=args.val_fraction,
-                                progress=_progress(show, "frames"))
+                                progress=_progress(show, "frames"), jobs=args.jobs)
             print(f"wrote {args.sequences} sequences x {length} frames ({size[0]}x{size[1]}) "
                   f"to {args.out_dir}")
         else:
@@ -158,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
             noise = args.noise == "on"
             with staged_output(args.out_dir, args.force) as tmp:
                 write_benchmark(tmp, seeds, size, noise=noise, split=split_name,
-                                progress=_progress(show, "pairs"))
+                                progress=_progress(show, "pairs"), jobs=args.jobs)
             print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
     if args.bag is not None:
         if args.bag.exists() and not args.force:

@@ -41,8 +41,9 @@ class Hits:
 
 def screen_rects(table: PrimTable, pose: CameraPose, k: Intrinsics) -> np.ndarray:
     """Per primitive the pixel rectangle (umin, umax, vmin, vmax) covering its bounding
-    box (P x 4 float64); NaN rows for primitives entirely behind the near plane. The
-    ground plane (primitive 0) gets the whole image."""
+    box and the smallest depth of that box in front of the near plane (P x 5 float64);
+    NaN rows for primitives entirely behind the near plane. The ground plane
+    (primitive 0) gets the whole image and depth 0."""
     rot = pose.rotation()
     # world corners of each primitive's bounding box
     loc = _CORNERS[None] * table.half[:, None, :]
@@ -64,9 +65,10 @@ def screen_rects(table: PrimTable, pose: CameraPose, k: Intrinsics) -> np.ndarra
     v = np.where(ok, k.cy + k.fy * pts[..., 1] / pz, np.nan)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        rects = np.stack([np.nanmin(u, 1), np.nanmax(u, 1), np.nanmin(v, 1), np.nanmax(v, 1)],
-                         1)
-    rects[table.shape == PLANE] = (-1e9, 1e9, -1e9, 1e9)
+        zmin = np.nanmin(np.where(ok, pts[..., 2], np.nan), 1)
+        rects = np.stack([np.nanmin(u, 1), np.nanmax(u, 1), np.nanmin(v, 1), np.nanmax(v, 1),
+                          zmin], 1)
+    rects[table.shape == PLANE] = (-1e9, 1e9, -1e9, 1e9, 0.0)
     return rects
 
 
@@ -127,6 +129,12 @@ def world_dirs(pose: CameraPose, k: Intrinsics, u: np.ndarray, v: np.ndarray
             r[2, 0] * xc + r[2, 1] * yc + r[2, 2])
 
 
+def _front_to_back(rects: np.ndarray) -> np.ndarray:
+    """Ids of the primitives in front of the camera, nearest bounding box first."""
+    ids = np.flatnonzero(np.isfinite(rects[:, 0]))
+    return ids[np.argsort(rects[ids, 4], kind="stable")]
+
+
 def cast_grid(table: PrimTable, pose: CameraPose, k: Intrinsics) -> Hits:
     """Nearest hits of the rays through all pixel centres (H x W arrays)."""
     h, w = k.height, k.width
@@ -138,20 +146,22 @@ def cast_grid(table: PrimTable, pose: CameraPose, k: Intrinsics) -> Hits:
     pid = np.full((h, w), SKY, np.int32)
     face = np.zeros((h, w), np.int8)
     rects = screen_rects(table, pose, k)
-    for i in range(len(table)):
-        umin, umax, vmin, vmax = rects[i]
-        if not np.isfinite(umin) and table.shape[i] != PLANE:
-            continue
+    # front to back, so that primitives hidden behind nearer ones are skipped (exactly:
+    # only when their nearest possible depth is behind every hit already in their rect)
+    for i in _front_to_back(rects):
+        umin, umax, vmin, vmax, zmin = rects[i]
         u0, u1 = max(0, int(np.floor(umin))), min(w, int(np.ceil(umax)) + 1)
         v0, v1 = max(0, int(np.floor(vmin))), min(h, int(np.ceil(vmax)) + 1)
         if u0 >= u1 or v0 >= v1:
+            continue
+        zb = zbuf[v0:v1, u0:u1]
+        if zmin >= zb.max():
             continue
         xb, yb = xs[None, u0:u1], ys[v0:v1, None]
         dx = r[0, 0] * xb + (r[0, 1] * yb + r[0, 2])
         dy = r[1, 0] * xb + (r[1, 1] * yb + r[1, 2])
         dz = r[2, 0] * xb + (r[2, 1] * yb + r[2, 2])
         t, f = intersect(table, i, origin, dx, dy, dz)
-        zb = zbuf[v0:v1, u0:u1]
         closer = t < zb
         zb[closer] = t[closer]
         pid[v0:v1, u0:u1][closer] = i
@@ -171,23 +181,25 @@ def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray
     pid = np.full(n, SKY, np.int32)
     face = np.zeros(n, np.int8)
     rects = screen_rects(table, pose, k)
-    for i in range(len(table)):
-        umin, umax, vmin, vmax = rects[i]
+    for i in _front_to_back(rects):
+        umin, umax, vmin, vmax, zmin = rects[i]
         if table.shape[i] == PLANE:
-            t, f = intersect(table, i, origin, dx, dy, dz)
             idx = np.arange(n)
+            zi = zbuf
+            t, f = intersect(table, i, origin, dx, dy, dz)
         else:
-            if not np.isfinite(umin):
-                continue
             a, b = np.searchsorted(vs, np.array([vmin - 1.0, vmax + 1.0], vs.dtype))
             if a >= b:
                 continue
             inside = (us[a:b] >= umin - 1.0) & (us[a:b] <= umax + 1.0)
-            if not inside.any():
-                continue
             idx = np.flatnonzero(inside) + a
+            if idx.size == 0:
+                continue
+            zi = zbuf[idx]
+            if zmin >= zi.max():
+                continue
             t, f = intersect(table, i, origin, dx[idx], dy[idx], dz[idx])
-        closer = t < zbuf[idx]
+        closer = t < zi
         ci = idx[closer]
         zbuf[ci] = t[closer]
         pid[ci] = i

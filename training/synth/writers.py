@@ -81,34 +81,71 @@ def staged_output(out: str | os.PathLike[str], force: bool = False) -> Iterator[
         raise
 
 
+def _map(fn: Callable, items: list, jobs: int, progress: Progress | None,
+         weights: list[int] | None = None) -> list:
+    """[fn(*item) for item in items], in `jobs` worker processes when jobs > 1; results
+    keep the order of `items` (so the output never depends on `jobs`)."""
+    weights = weights or [1] * len(items)
+    total, done = sum(weights), 0
+    if jobs <= 1 or len(items) <= 1:
+        out = []
+        for item, wgt in zip(items, weights, strict=True):
+            out.append(fn(*item))
+            done += wgt
+            if progress:
+                progress(done, total)
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    results: list = [None] * len(items)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(fn, *item): i for i, item in enumerate(items)}
+        try:
+            for fut in as_completed(futures):
+                i = futures[fut]
+                results[i] = fut.result()
+                done += weights[i]
+                if progress:
+                    progress(done, total)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+    return results
+
+
+def _write_pair(root: str, index: int, seed: int, size: tuple[int, int], noise: bool) -> dict:
+    lay = FlowBenchmarkLayout(root)
+    pid = frame_name(index)
+    d = render_pair(seed, size, noise=noise)
+    write_png(lay.image_path(pid, 10), d["image1"])
+    write_png(lay.image_path(pid, 11), d["image2"])
+    write_png(lay.semantic_path(pid, 10), d["sem1"])
+    write_png(lay.semantic_path(pid, 11), d["sem2"])
+    write_kitti_png(lay.flow_occ_path(pid), d["flow_occ"], d["valid_occ"])
+    write_kitti_png(lay.flow_noc_path(pid), d["flow_occ"], d["valid_noc"])
+    write_png(lay.obj_map_path(pid), d["obj_map"])
+    m = d["meta"]
+    return {"id": pid, "seed": int(seed), "pose1": m["pose1"], "pose2": m["pose2"],
+            "ego_speed_mps": m["ego_speed_mps"], "ego_yaw_rate": m["ego_yaw_rate"],
+            "moving_objects": m["moving_objects"],
+            "valid_occ_fraction": round(float(d["valid_occ"].mean()), 6),
+            "valid_noc_fraction": round(float(d["valid_noc"].mean()), 6)}
+
+
 def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
                     size: tuple[int, int], noise: bool = False, split: str | None = None,
-                    progress: Progress | None = None) -> dict:
-    """Render one pair per seed into `root` (KITTI 2015 layout); returns the meta dict."""
+                    progress: Progress | None = None, jobs: int = 1) -> dict:
+    """Render one pair per seed into `root` (KITTI 2015 layout); returns the meta dict.
+    `jobs` > 1 renders in that many processes (same files as with one)."""
     h, w = check_size(size)
     lay = FlowBenchmarkLayout(root)
-    pairs = []
-    seeds = list(seeds)
-    for i, seed in enumerate(seeds):
-        pid = frame_name(i)
-        d = render_pair(seed, (h, w), noise=noise)
-        write_png(lay.image_path(pid, 10), d["image1"])
-        write_png(lay.image_path(pid, 11), d["image2"])
-        write_png(lay.semantic_path(pid, 10), d["sem1"])
-        write_png(lay.semantic_path(pid, 11), d["sem2"])
-        write_kitti_png(lay.flow_occ_path(pid), d["flow_occ"], d["valid_occ"])
-        write_kitti_png(lay.flow_noc_path(pid), d["flow_occ"], d["valid_noc"])
-        write_png(lay.obj_map_path(pid), d["obj_map"])
-        m = d["meta"]
-        pairs.append({"id": pid, "seed": int(seed), "pose1": m["pose1"], "pose2": m["pose2"],
-                      "ego_speed_mps": m["ego_speed_mps"], "ego_yaw_rate": m["ego_yaw_rate"],
-                      "moving_objects": m["moving_objects"],
-                      "valid_occ_fraction": round(float(d["valid_occ"].mean()), 6),
-                      "valid_noc_fraction": round(float(d["valid_noc"].mean()), 6)})
-        if progress:
-            progress(i + 1, len(seeds))
+    seeds = [int(s) for s in seeds]
+    items = [(os.fspath(root), i, seed, (h, w), noise) for i, seed in enumerate(seeds)]
+    pairs = _map(_write_pair, items, jobs, progress)
     meta = {
-        "generator": GENERATOR_VERSION, "split": split, "seeds": [int(s) for s in seeds],
+        "generator": GENERATOR_VERSION, "split": split, "seeds": seeds,
         "size": [h, w], "intrinsics": Intrinsics.kitti_like(h, w).to_dict(),
         "camera_height_m": CAMERA_HEIGHT, "frame_rate_hz": FRAME_RATE_HZ, "noise": noise,
         "label_format": "trainid", "flow": "frame 10 -> frame 11, pixels; sky has no ground "
@@ -118,34 +155,36 @@ def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
     return meta
 
 
+def _write_sequence(root: str, name: str, seed: int, length: int, size: tuple[int, int],
+                    noise: bool) -> str:
+    lay = SequenceLayout(root)
+    rows = []
+    for item in render_sequence(seed, length, size, noise=noise):
+        frame = frame_name(item["index"])
+        write_png(lay.image_path(name, frame), item["image"])
+        write_png(lay.semantic_path(name, frame), item["semantic"])
+        rows.append((frame, item["stamp_ns"]))
+    lay.write_index(name, rows)
+    return name
+
+
 def write_sequences(root: str | os.PathLike[str], seeds: list[int] | range, length: int,
                     size: tuple[int, int], noise: bool = True, val_fraction: float = 0.0,
-                    progress: Progress | None = None) -> dict:
+                    progress: Progress | None = None, jobs: int = 1) -> dict:
     """Render one sequence of `length` frames per seed into `root` (sequence layout)."""
     h, w = check_size(size)
+    if length < 1:
+        raise InputError(f"sequence length must be >= 1, got {length}")
     lay = SequenceLayout(root)
-    names = []
-    seeds = list(seeds)
-    total = len(seeds) * length
-    done = 0
-    for seed in seeds:
-        name = f"synth_{int(seed):07d}"
-        rows = []
-        for item in render_sequence(seed, length, (h, w), noise=noise):
-            frame = frame_name(item["index"])
-            write_png(lay.image_path(name, frame), item["image"])
-            write_png(lay.semantic_path(name, frame), item["semantic"])
-            rows.append((frame, item["stamp_ns"]))
-            done += 1
-            if progress:
-                progress(done, total)
-        lay.write_index(name, rows)
-        names.append(name)
+    seeds = [int(s) for s in seeds]
+    items = [(os.fspath(root), f"synth_{seed:07d}", seed, length, (h, w), noise)
+             for seed in seeds]
+    names = _map(_write_sequence, items, jobs, progress, [length] * len(items))
     n_val = round(len(names) * val_fraction)
     meta = {
         "sequences": names,
         "split": {"train": names[: len(names) - n_val], "val": names[len(names) - n_val:]},
-        "source": {"generator": GENERATOR_VERSION, "seeds": [int(s) for s in seeds],
+        "source": {"generator": GENERATOR_VERSION, "seeds": seeds,
                    "length": length, "size": [h, w], "noise": noise,
                    "frame_rate_hz": FRAME_RATE_HZ,
                    "intrinsics": Intrinsics.kitti_like(h, w).to_dict()},
