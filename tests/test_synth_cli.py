@@ -94,6 +94,8 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "x"), "--sequences", "1", "--seed", "1000005"]) == 2
     assert "reserved" in capsys.readouterr().err
     assert main(["synth", str(tmp_path / "x"), "--pairs", "0"]) == 2
+    assert main(["synth", "--bag", str(tmp_path / "b"), "--length", "101"]) == 2
+    assert not (tmp_path / "b").exists()
     assert main(["synth"]) == 2
     with pytest.raises(SystemExit) as exc:
         main(["synth", str(tmp_path / "x"), "--size", "big"])

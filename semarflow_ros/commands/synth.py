@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sequences", type=int, default=None, metavar="K",
                         help="write K training sequences instead of a benchmark")
     parser.add_argument("--length", type=int, default=None, metavar="L",
-                        help="frames per sequence / bag (default 20)")
+                        help="frames per sequence / bag (default 20, at most 100)")
     parser.add_argument("--val-fraction", type=float, default=0.0, metavar="F",
                         help="sequences: share of sequences listed as validation in meta.json")
     parser.add_argument("--bag", type=Path, default=None, metavar="OUT_BAG",
@@ -105,6 +105,7 @@ def _write_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise:
 def run(args: argparse.Namespace) -> int:
     from semarflow_core.errors import InputError
     from training.synth import (
+        MAX_SEQUENCE_FRAMES,
         SPLITS,
         check_training_seeds,
         staged_output,
@@ -133,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
     if seed < 0:
         raise InputError(f"--seed must be >= 0, got {seed}")
     length = args.length or 20
+    if length > MAX_SEQUENCE_FRAMES:
+        raise InputError(f"--length must be <= {MAX_SEQUENCE_FRAMES} (10 s at 10 Hz; the "
+                         f"generated street is ~260 m long), got {length}")
     show = not args.no_progress
 
     if args.out_dir is not None:

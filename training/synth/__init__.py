@@ -18,6 +18,7 @@ See docs/synthetic_scenes.md for the scene model and the ground-truth definition
 
 from .api import (
     GENERATOR_VERSION,
+    MAX_SEQUENCE_FRAMES,
     RESERVED_SEEDS,
     SPLITS,
     SYNTH_VAL,
@@ -33,7 +34,8 @@ from .layout import generate_scene
 from .writers import staged_output, write_benchmark, write_sequences
 
 __all__ = [
-    "CAMERA_HEIGHT", "GENERATOR_VERSION", "RESERVED_SEEDS", "SPLITS", "SYNTH_VAL", "T0_NS",
+    "CAMERA_HEIGHT", "GENERATOR_VERSION", "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS",
+    "SYNTH_VAL", "T0_NS",
     "CameraPose", "Intrinsics", "SynthSplit", "check_training_seeds", "generate_scene",
     "render_pair", "render_sequence", "staged_output", "training_pairs", "write_benchmark",
     "write_sequences",

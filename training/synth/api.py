@@ -17,6 +17,7 @@ from .scene import FRAME_DT, Scene
 
 GENERATOR_VERSION = "semarflow-synth-1"
 T0_NS = 1_700_000_000_000_000_000  # stamp of frame 0 in sequences and bags
+MAX_SEQUENCE_FRAMES = 100  # 10 s: at 20 m/s the camera stays inside the generated street
 
 
 @dataclass(frozen=True)
@@ -107,8 +108,9 @@ def render_sequence(seed: int, length: int, size: tuple[int, int] = (256, 832),
     Yields dicts with index, stamp_ns, image (uint8 RGB), semantic (uint8 trainIds) and,
     with `with_flow`, for frames > 0: flow (previous -> current, float32), valid_occ,
     valid_noc, obj_map."""
-    if length < 1:
-        raise InputError(f"sequence length must be >= 1, got {length}")
+    if not 1 <= length <= MAX_SEQUENCE_FRAMES:
+        raise InputError(f"sequence length must be 1..{MAX_SEQUENCE_FRAMES} frames (the "
+                         f"generated street is ~260 m long), got {length}")
     h, w = check_size(size)
     k = Intrinsics.kitti_like(h, w)
     scn = generate_scene(seed) if scene is None else scene

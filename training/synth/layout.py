@@ -316,7 +316,8 @@ def generate_scene(seed: int) -> sc.Scene:
         y = rng.uniform(8.0, 25.0) if lane == ego_lane else rng.uniform(-12.0, 20.0)
         while y < 150.0:
             prims, length = vehicle()
-            v = max(0.0, speed + rng.uniform(-2.0, 5.0)) if lane == ego_lane else \
+            # never slower than us in our own lane, so sequences never run into it
+            v = speed + rng.uniform(0.0, 5.0) if lane == ego_lane else \
                 float(rng.uniform(0.0, 22.0))
             objects.append(SceneObject("vehicle", prims, Motion(
                 (lane + 0.5) * lw + rng.uniform(-0.3, 0.3), y,

@@ -26,7 +26,13 @@ from semarflow_core.errors import DatasetError, InputError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.flow_io import write_kitti_png
 
-from .api import GENERATOR_VERSION, check_size, render_pair, render_sequence
+from .api import (
+    GENERATOR_VERSION,
+    MAX_SEQUENCE_FRAMES,
+    check_size,
+    render_pair,
+    render_sequence,
+)
 from .camera import CAMERA_HEIGHT, Intrinsics
 from .scene import FRAME_RATE_HZ
 
@@ -173,8 +179,8 @@ def write_sequences(root: str | os.PathLike[str], seeds: list[int] | range, leng
                     progress: Progress | None = None, jobs: int = 1) -> dict:
     """Render one sequence of `length` frames per seed into `root` (sequence layout)."""
     h, w = check_size(size)
-    if length < 1:
-        raise InputError(f"sequence length must be >= 1, got {length}")
+    if not 1 <= length <= MAX_SEQUENCE_FRAMES:
+        raise InputError(f"sequence length must be 1..{MAX_SEQUENCE_FRAMES}, got {length}")
     lay = SequenceLayout(root)
     seeds = [int(s) for s in seeds]
     items = [(os.fspath(root), f"synth_{seed:07d}", seed, length, (h, w), noise)
