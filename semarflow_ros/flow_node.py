@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import array
 import contextlib
+import re
 import sys
 import threading
 import time
@@ -206,8 +207,9 @@ def _make_node_class():  # rclpy is imported only when a node is really started
 
         # ------------------------------------------------------------ input
         def _warn(self, kind: str, reason: str) -> None:
-            """Log `reason` at most once per WARN_PERIOD_S per kind (with a repeat count)."""
+            """Log `reason` at most once per WARN_PERIOD_S per kind of problem (+ a count)."""
             now = time.monotonic()
+            kind = f"{kind}:{re.sub(r'[0-9]+', '#', reason)}"  # same problem, other numbers
             last, suppressed = self._warned.get(kind, (-1e9, 0))
             if now - last >= WARN_PERIOD_S:
                 more = f" (+{suppressed} similar)" if suppressed else ""
@@ -274,19 +276,23 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                     return
             self.stats.count("pairs")
             cur = Frame(header, rgb, labels, max(t_img, t_sem))
-            prev, self._prev = self._prev, cur
+            prev = self._prev
             if prev is None:
+                self._prev = cur
                 return
             gap_s = (cur.stamp_ns - prev.stamp_ns) * 1e-9
+            why = None
             if gap_s <= 0:
-                self._reset(f"time jumped backwards by {-gap_s:.3f} s")
+                why = f"time jumped backwards by {-gap_s:.3f} s"
             elif gap_s > self.values["max_frame_gap"]:
-                self._reset(f"gap of {gap_s:.3f} s > max_frame_gap "
-                            f"{self.values['max_frame_gap']} s")
+                why = f"gap of {gap_s:.3f} s > max_frame_gap {self.values['max_frame_gap']} s"
             elif prev.rgb.shape != cur.rgb.shape:
-                self._reset(f"resolution changed from {prev.rgb.shape[1]}x{prev.rgb.shape[0]}"
-                            f" to {cur.rgb.shape[1]}x{cur.rgb.shape[0]}")
-            else:
+                why = (f"resolution changed from {prev.rgb.shape[1]}x{prev.rgb.shape[0]}"
+                       f" to {cur.rgb.shape[1]}x{cur.rgb.shape[0]}")
+            if why is not None:
+                self._reset(why)
+            self._prev = cur  # the start of the next pair, also after a reset
+            if why is None:
                 with self._cond:
                     if self._job is not None:
                         self.stats.count("dropped_busy")
