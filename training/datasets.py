@@ -271,14 +271,18 @@ def sequences(spec: dict[str, Any], size, semantics: str) -> PairDataset:
 class SyntheticPairs(Dataset):
     """Pairs rendered on the fly by `training.synth.render_pair(seed, size, noise)`.
 
-    Item i uses seed ``seed_offset + i``; the training and validation seed ranges are
-    disjoint by configuration (``seed_offset``).
+    Item i uses seed ``seed_offset + i``. Training seeds are checked against the seeds the
+    synth package reserves for evaluation (synth-val); validation uses those. With
+    `cache_dir`, every rendered pair is stored there (compressed .npz, atomic) and reused
+    by later epochs, workers and resumed runs, since rendering costs about a second per
+    pair on a CPU.
     """
 
     def __init__(self, size, num_pairs: int = 100000, seed_offset: int = 0,
-                 noise: bool = True, with_gt: bool = False) -> None:
+                 noise: bool = True, with_gt: bool = False,
+                 cache_dir: str | Path | None = None) -> None:
         try:
-            from training.synth import render_pair
+            from training.synth import check_training_seeds, render_pair
         except ImportError as exc:
             raise DatasetError(f"synthetic dataset needs training.synth.render_pair ({exc})"
                                ) from None
@@ -286,23 +290,54 @@ class SyntheticPairs(Dataset):
         self.size = (int(size[0]), int(size[1]))
         self.num_pairs = int(num_pairs)
         self.seed_offset = int(seed_offset)
+        if self.num_pairs < 1:
+            raise DatasetError(f"synthetic dataset: num_pairs must be >= 1, got {num_pairs}")
+        if not with_gt:
+            try:
+                check_training_seeds(range(self.seed_offset, self.seed_offset + self.num_pairs))
+            except Exception as exc:
+                raise DatasetError(f"synthetic training dataset: {exc}") from None
         self.noise = bool(noise)
         self.with_gt = with_gt
         self.has_semantics = True
+        self.cache_dir = Path(cache_dir) if cache_dir else None
+        if self.cache_dir is not None:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.name = f"synthetic[{seed_offset}:{seed_offset + num_pairs}]"
 
     def __len__(self) -> int:
         return self.num_pairs
 
+    def _render(self, seed: int) -> dict[str, np.ndarray]:
+        keys = ("image1", "image2", "sem1", "sem2", "flow_occ", "valid_occ", "valid_noc",
+                "obj_map")
+        path = None
+        if self.cache_dir is not None:
+            h, w = self.size
+            path = self.cache_dir / f"{seed}_{h}x{w}_{int(self.noise)}.npz"
+            if path.is_file():
+                try:
+                    with np.load(path) as z:
+                        return {k: z[k] for k in keys}
+                except (OSError, ValueError, KeyError):
+                    pass  # a damaged cache entry is rendered again
+        d = self.render(seed, size=self.size, noise=self.noise)
+        d = {k: np.asarray(d[k]) for k in keys}
+        if path is not None:
+            from semarflow_core.fileutil import atomic_write
+
+            with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **d)
+        return d
+
     def __getitem__(self, idx: int) -> dict[str, Any]:
-        d = self.render(self.seed_offset + int(idx), size=self.size, noise=self.noise)
+        d = self._render(self.seed_offset + int(idx))
         item: dict[str, Any] = to_item(d["image1"], d["image2"], d["sem1"], d["sem2"])
         if self.with_gt:
-            item.update(flow=np.asarray(d["flow_occ"], np.float32),
-                        valid_occ=np.asarray(d["valid_occ"], bool),
-                        valid_noc=np.asarray(d["valid_noc"], bool),
-                        obj_map=np.asarray(d["obj_map"]) > 0,
-                        sem_orig=np.asarray(d["sem1"]))
+            item.update(flow=d["flow_occ"].astype(np.float32),
+                        valid_occ=d["valid_occ"].astype(bool),
+                        valid_noc=d["valid_noc"].astype(bool),
+                        obj_map=d["obj_map"] > 0, sem_orig=d["sem1"])
         return item
 
 
@@ -400,17 +435,30 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
     """Build a dataset from a config spec (``type`` + options)."""
     kind = spec.get("type")
     try:
+        if kind == "concat" and not validation:
+            parts = [build_dataset(d, size, semantics) for d in spec["datasets"]]
+            return ConcatPairs(parts)
         if kind == "synthetic":
             return SyntheticPairs(size, num_pairs=int(spec.get("num_pairs", 100000)),
                                   seed_offset=int(spec.get("seed_offset", 0)),
-                                  noise=bool(spec.get("noise", True)), with_gt=validation)
+                                  noise=bool(spec.get("noise", not validation)),
+                                  with_gt=validation, cache_dir=spec.get("cache_dir"))
         builders = VAL_BUILDERS if validation else {**TRAIN_BUILDERS, **VAL_BUILDERS}
         if kind not in builders:
             raise DatasetError(f"unknown dataset type {kind!r} "
-                               f"(choose from {sorted([*builders, 'synthetic'])})")
+                               f"(choose from {sorted([*builders, 'synthetic', 'concat'])})")
         return builders[kind](spec, size, semantics)
     except KeyError as exc:
         raise DatasetError(f"dataset {kind!r}: missing option {exc}") from None
+
+
+class ConcatPairs(torch.utils.data.ConcatDataset):
+    """Several training datasets as one (``type: concat``, ``datasets: [...]``)."""
+
+    def __init__(self, parts: list[Dataset]) -> None:
+        super().__init__(parts)
+        self.has_semantics = all(getattr(p, "has_semantics", False) for p in parts)
+        self.name = "+".join(getattr(p, "name", "?") for p in parts)
 
 
 # ------------------------------------------------------------------- train sampling

@@ -1,0 +1,100 @@
+"""Seconds per training iteration, split by pass (first pass + photometric loss, AR pass,
+semantic-augmentation pass, backward + optimiser step).
+
+    python benchmarks/bench_train.py --size 256x832 --batch 4 --iters 3
+    python benchmarks/bench_train.py --size 128x384 --batch 4 --device cuda
+
+Uses real synthetic frames (training.synth.render_pair) so the semantic pass finds objects;
+the occluder cache is pre-filled (capacity 1) so every pass runs. Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", default="256x832")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--iters", type=int, default=3)
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--amp", default="none")
+    ap.add_argument("--model", default="final")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    h, w = (int(v) for v in args.size.lower().split("x"))
+
+    from training.config import resolve
+    from training.synth import render_pair
+    from training.trainer import Trainer
+
+    cfg = resolve({
+        "name": "bench", "model": {"variant": args.model},
+        "data": {"size": [h, w], "workers": 0,
+                 "stages": [{"start": 0, "dataset": {"type": "synthetic", "num_pairs": 10}}]},
+        "optim": {"iters": 10**6, "batch_size": args.batch},
+        "loss": {"stage1": 0}, "ar": {"start": 0}, "sem_aug": {"start": 0, "cache_size": 1},
+        "run": {"device": args.device, "amp": args.amp, "tensorboard": False,
+                "progress": False},
+    })
+    with tempfile.TemporaryDirectory() as tmp:
+        tr = Trainer(cfg, tmp)
+        pairs = [render_pair(100 + i, size=(h, w)) for i in range(args.batch)]
+        batch = {
+            "img1": torch.stack([torch.from_numpy(p["image1"]).permute(2, 0, 1) for p in pairs]),
+            "img2": torch.stack([torch.from_numpy(p["image2"]).permute(2, 0, 1) for p in pairs]),
+            "sem1": torch.stack([torch.from_numpy(p["sem1"]) for p in pairs]),
+            "sem2": torch.stack([torch.from_numpy(p["sem2"]) for p in pairs]),
+        }
+        # fill the cache: one real object per class (synthetic if the frames have none)
+        from training.semantic_aug import OccluderCache  # noqa: F401
+
+        img = batch["img1"].float().to(tr.device) / 255
+        tr.cache.add_batch(img, batch["sem1"].to(tr.device),
+                           torch.zeros(args.batch, 2, h, w, device=tr.device), tr.sa_cfg, tr.gen)
+        for cls in tr.cache.classes:
+            if not tr.cache.ready(cls):
+                tr.cache.push(cls, {"img": torch.full((3, h // 8, w // 16), 128, dtype=torch.uint8,
+                                                      device=tr.device),
+                                    "sem": torch.full((h // 8, w // 16), 13, dtype=torch.uint8,
+                                                      device=tr.device),
+                                    "mask": torch.ones(h // 8, w // 16, dtype=torch.bool,
+                                                       device=tr.device),
+                                    "pos": torch.tensor([h // 2, w // 2]),
+                                    "flow": torch.tensor([3.0, 0.0], device=tr.device)}, tr.gen)
+        keys = ("time/first_pass", "time/ar_pass", "time/sem_pass", "time/backward")
+        samples: dict[str, list[float]] = {k: [] for k in (*keys, "total")}
+        for i in range(args.warmup + args.iters):
+            t0 = time.perf_counter()
+            logs = tr.step(batch)
+            total = time.perf_counter() - t0
+            if i >= args.warmup:
+                for k in keys:
+                    samples[k].append(logs.get(k, 0.0))
+                samples["total"].append(total)
+    res = {k.replace("time/", ""): statistics.median(v) for k, v in samples.items()}
+    res.update(size=f"{h}x{w}", batch=args.batch, device=str(tr.device),
+               threads=torch.get_num_threads(), model=args.model, amp=args.amp)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{res['size']} batch {args.batch} on {res['device']} ({res['threads']} threads, "
+              f"{args.model}, amp {args.amp}): s/iteration, median of {args.iters}")
+        for k in ("first_pass", "ar_pass", "sem_pass", "backward", "total"):
+            print(f"  {k:<11} {res[k]:.3f}")
+
+
+if __name__ == "__main__":
+    main()
