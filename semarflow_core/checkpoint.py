@@ -82,12 +82,12 @@ def _safe_torch_load(path: Path) -> Any:
             warnings.simplefilter("ignore", UserWarning)
             return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        if "weights_only" in str(exc) or "global" in str(exc).lower():
+        if "GLOBAL" in str(exc):
             raise CheckpointError(
                 f"{path}: refusing to load: the file asks to create objects other than "
                 f"tensors and plain data (nothing was executed)") from None
-        raise CheckpointError(f"{path}: not a readable checkpoint ({first})") from None
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint (unreadable or unsupported "
+                              "pickle content; nothing was executed)") from None
     except (EOFError, RuntimeError, zipfile.BadZipFile, ValueError, OSError, KeyError,
             AttributeError, TypeError, IndexError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__

@@ -10,7 +10,6 @@ size nothing is resized, so the result is exactly the network's output 0.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from semarflow_core import labels as labels_mod
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
 from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
+from semarflow_core.model.fusion import fuse_conv_leaky_relu
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_synth.pt"
 DEVICES = ("auto", "cpu", "cuda")
@@ -67,12 +67,24 @@ def check_input_size(size: tuple[int, int]) -> tuple[int, int]:
     return h, w
 
 
-def autocast_context(device: str, precision: str) -> contextlib.AbstractContextManager:
-    """Mixed-precision context for `precision` (a no-op for fp32)."""
-    if precision == "fp32":
-        return contextlib.nullcontext()
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
-    return torch.autocast(device_type=device.split(":")[0], dtype=dtype)
+DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
+
+
+def prepare_for_inference(model: SemARFlow, device: str, precision: str,
+                          fuse: bool = True) -> SemARFlow:
+    """Eval mode, no grads, weights in the compute dtype, channels-last memory, and on the
+    CPU conv + LeakyReLU fused into one oneDNN call (see `model.fusion`).
+
+    bf16 / fp16 store weights and activations in that dtype (no per-call weight casts as
+    with autocast); flow accumulation, warping and the output upsampling stay in fp32.
+    """
+    model = model.eval().to(device=device, dtype=DTYPES[precision])
+    model = model.to(memory_format=torch.channels_last)
+    for p in model.parameters():
+        p.requires_grad_(False)
+    if fuse and device == "cpu":
+        fuse_conv_leaky_relu(model)
+    return model
 
 
 class FlowEstimator:
@@ -102,12 +114,9 @@ class FlowEstimator:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         self.checkpoint = ckpt
         self.config = ckpt.config
-        model = ckpt.build_model().to(self.device)
-        if self.device == "cpu":
-            model = model.to(memory_format=torch.channels_last)
-        self.model: SemARFlow = model.eval()
-        for p in self.model.parameters():
-            p.requires_grad_(False)
+        self.dtype = DTYPES[self.precision]
+        self.model: SemARFlow = prepare_for_inference(ckpt.build_model(), self.device,
+                                                      self.precision)
 
     @property
     def uses_semantics(self) -> bool:
@@ -147,13 +156,15 @@ class FlowEstimator:
         if img.shape[:2] != (h, w):
             img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
         t = torch.from_numpy(np.ascontiguousarray(img)).to(self.device)
-        return t.permute(2, 0, 1).unsqueeze(0).float().div_(255.0)
+        t = t.permute(2, 0, 1).unsqueeze(0).float().div_(255.0).to(self.dtype)
+        return t.contiguous(memory_format=torch.channels_last)
 
     def _label_tensor(self, lab: np.ndarray) -> torch.Tensor:
         h, w = self.input_size
         if lab.shape != (h, w):
             lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
-        return one_hot_labels(torch.from_numpy(np.ascontiguousarray(lab)).to(self.device)[None])
+        sem = one_hot_labels(torch.from_numpy(np.ascontiguousarray(lab)).to(self.device)[None])
+        return sem.to(self.dtype).contiguous(memory_format=torch.channels_last)
 
     def _to_input_pixels(self, flow: torch.Tensor, shape: tuple[int, int]) -> np.ndarray:
         """B x 2 x h x w network flow -> H x W x 2 float32 numpy in input pixels."""
@@ -184,14 +195,7 @@ class FlowEstimator:
                 lab1 = self._check_labels(labels1, shape, "labels1")
                 lab2 = self._check_labels(labels2, shape, "labels2")
                 sem1, sem2 = self._label_tensor(lab1), self._label_tensor(lab2)
-            if self.device == "cpu":
-                img1, img2 = (t.contiguous(memory_format=torch.channels_last) for t in (img1, img2))
-                if sem1 is not None:
-                    sem1, sem2 = (t.contiguous(memory_format=torch.channels_last)
-                                  for t in (sem1, sem2))
-            with autocast_context(self.device, self.precision):
-                out = self.model(img1, img2, sem1, sem2, with_backward=backward,
-                                 finest_only=True)
+            out = self.model(img1, img2, sem1, sem2, with_backward=backward, finest_only=True)
             fw = self._to_input_pixels(out["flows_fw"][0], shape)
             bw = self._to_input_pixels(out["flows_bw"][0], shape) if backward else None
         return FlowResult(fw, bw)

@@ -90,14 +90,22 @@ class _Evil:
 @pytest.mark.parametrize("loader", [load_checkpoint, convert_official])
 def test_malicious_pickle_is_rejected_without_running_code(tmp_path, loader):
     marker = tmp_path / "pwned"
-    # both a torch zip archive and a bare pickle stream
+    # a torch zip archive and bare pickle streams (protocol 2 reaches the GLOBAL opcode,
+    # protocol 4 is refused earlier by its framing)
     torch.save({"format": "semarflow-checkpoint", "x": _Evil(str(marker))}, tmp_path / "a.pt")
-    with open(tmp_path / "b.pt", "wb") as fh:
-        pickle.dump({"state_dict": _Evil(str(marker))}, fh)
+    for name, protocol in (("b.pt", 2), ("c.pt", 4)):
+        with open(tmp_path / name, "wb") as fh:
+            pickle.dump({"state_dict": _Evil(str(marker))}, fh, protocol=protocol)
     for name in ("a.pt", "b.pt"):
         with pytest.raises(CheckpointError, match="refusing to load"):
             loader(tmp_path / name)
+    with pytest.raises(CheckpointError, match="nothing was executed"):
+        loader(tmp_path / "c.pt")
     assert not marker.exists()
+    # the same payload does run code when unpickled without protection: the test is real
+    with open(tmp_path / "b.pt", "rb") as fh:
+        pickle.load(fh)
+    assert marker.exists()
 
 
 @pytest.mark.parametrize("variant", ["final", "baseline", "arflow"])

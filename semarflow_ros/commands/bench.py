@@ -1,0 +1,167 @@
+"""Measure inference latency, frames per second and peak memory.
+
+Times `FlowEstimator.estimate` (uint8 frames in, flow in input pixels out: the path
+the node uses) after warm-up, or with `--engine onnxruntime` an exported ONNX model run
+by ONNX Runtime. Without `--checkpoint` a randomly initialised model of `--variant` is
+timed (speed does not depend on the weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from semarflow_core.errors import InputError
+
+from .infer import parse_size
+
+HELP = "Measure inference latency, frames per second and memory"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
+                        help="network input size (default 256x832)")
+    parser.add_argument("--input-size", type=str, default=None, metavar="HxW",
+                        help="camera frame size fed to the estimator (default: --size)")
+    parser.add_argument("--device", default="cpu", choices=["auto", "cpu", "cuda"])
+    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"])
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch / ONNX Runtime intra-op threads (default: all cores)")
+    parser.add_argument("--checkpoint", type=Path, default=None)
+    parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"])
+    parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"])
+    parser.add_argument("--backward", action="store_true", help="also compute backward flow")
+    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--iters", type=int, default=20)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _frame_size(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
+    if text is None:
+        return default
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--input-size must be HxW, got {text!r}") from None
+    if h < 2 or w < 2:
+        raise InputError(f"--input-size too small: {text}")
+    return h, w
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.iters < 1 or args.warmup < 0:
+        raise InputError("--iters must be >= 1 and --warmup >= 0")
+    if args.threads is not None and args.threads < 1:
+        raise InputError("--threads must be >= 1")
+    import numpy as np
+    import torch
+
+    from semarflow_core.checkpoint import Checkpoint, load_checkpoint
+    from semarflow_core.estimator import FlowEstimator
+    from semarflow_core.model import ModelConfig, build_model
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.checkpoint is not None:
+        ckpt = load_checkpoint(args.checkpoint)
+    else:
+        cfg = ModelConfig.from_name(args.variant)
+        torch.manual_seed(0)
+        ckpt = Checkpoint(cfg, build_model(cfg).state_dict(), {})
+    frame = _frame_size(args.input_size, args.size)
+    rng = np.random.default_rng(0)
+    img1 = rng.integers(0, 256, (*frame, 3), dtype=np.uint8)
+    img2 = np.roll(img1, 4, axis=1)
+    lab1 = rng.integers(0, 19, frame).astype(np.uint8)
+    lab2 = np.roll(lab1, 4, axis=1)
+
+    if args.engine == "torch":
+        est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
+                            input_size=args.size)
+        device = est.device
+
+        def step() -> None:
+            est.estimate(img1, img2, lab1, lab2, backward=args.backward)
+    else:
+        if args.precision != "fp32" or args.backward:
+            raise InputError("--engine onnxruntime supports fp32 forward flow only")
+        step, device = _onnx_step(ckpt, args.size, args.threads, img1, img2, lab1, lab2)
+
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
+    for _ in range(args.warmup):
+        step()
+    times = []
+    for _ in range(args.iters):
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        step()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        times.append((time.perf_counter() - t0) * 1e3)
+    med = statistics.median(times)
+    p90 = float(np.percentile(times, 90))
+    result = {
+        "median_ms": round(med, 3), "p90_ms": round(p90, 3),
+        "mean_ms": round(sum(times) / len(times), 3),
+        "fps": round(1000.0 / med, 2), "size": f"{args.size[0]}x{args.size[1]}",
+        "input_size": f"{frame[0]}x{frame[1]}", "device": device, "precision": args.precision,
+        "engine": args.engine, "variant": ckpt.config.name, "backward": args.backward,
+        "threads": args.threads or torch.get_num_threads(), "iters": args.iters,
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }
+    if device.startswith("cuda"):
+        result["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2**20, 1)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{result['variant']} {result['size']} on {device} ({args.precision}, "
+              f"{args.engine}, {result['threads']} threads): median {med:.1f} ms, "
+              f"p90 {p90:.1f} ms, {result['fps']:.1f} frame pairs/s, "
+              f"peak RSS {result['peak_rss_mb']:.0f} MB"
+              + (f", peak CUDA {result['peak_cuda_mb']:.0f} MB" if "peak_cuda_mb" in result
+                 else ""))
+    return 0
+
+
+def _onnx_step(ckpt, size, threads, img1, img2, lab1, lab2):
+    """Export to a temporary ONNX file and return a step running it with ONNX Runtime."""
+    import cv2
+    import numpy as np
+    import onnxruntime as ort
+
+    from semarflow_core.model.export import export_onnx
+
+    h, w = size
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "model.onnx"
+        export_onnx(ckpt.build_model(), path, size)
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    names = {i.name for i in sess.get_inputs()}
+
+    def prep_img(img):
+        if img.shape[:2] != (h, w):
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
+
+    def prep_lab(lab):
+        if lab.shape != (h, w):
+            lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+        return lab[None].astype(np.int64)
+
+    def step() -> None:
+        feeds = {"image1": prep_img(img1), "image2": prep_img(img2)}
+        if "labels1" in names:
+            feeds.update(labels1=prep_lab(lab1), labels2=prep_lab(lab2))
+        sess.run(["flow"], feeds)
+
+    return step, "cpu"

@@ -1,0 +1,139 @@
+"""Estimate optical flow for one image pair (+ their semantic maps) and write it.
+
+IMG1 and IMG2 are RGB images of the same size (any size: they are resized to the
+network size and the flow is scaled back to input pixels). SEM1 and SEM2 are label maps
+of the same size (PNG or .npy; Cityscapes trainIds, 255 = ignore, or labelIds with
+`--label-format labelid`); they may be left out only for models without semantic input.
+FLOW (and --backward) are written by extension: .flo, .png (KITTI 16-bit) or .npy
+(float32 H x W x 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from semarflow_core.errors import InputError
+
+HELP = "Estimate flow for one image pair (+ semantic maps) and write it"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'256x832' -> (256, 832)."""
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be HxW, e.g. 256x832, got {text!r}") from None
+    if h <= 0 or w <= 0 or h % 64 or w % 64:
+        raise argparse.ArgumentTypeError(f"size must be positive multiples of 64, got {text!r}")
+    return h, w
+
+
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="checkpoint (default: the bundled semarflow_core/weights model)")
+    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"],
+                        help="fp16 needs CUDA; bf16 is fast on CPUs with AMX (default fp32)")
+    parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
+                        help="network input size, multiples of 64 (default 256x832)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("img1", type=Path, help="first RGB image")
+    parser.add_argument("img2", type=Path, help="second RGB image")
+    parser.add_argument("sem1", type=Path, nargs="?", help="label map of the first image")
+    parser.add_argument("sem2", type=Path, nargs="?", help="label map of the second image")
+    parser.add_argument("--out", type=Path, required=True, metavar="FLOW",
+                        help="output flow IMG1 -> IMG2 (.flo, .png or .npy)")
+    parser.add_argument("--color", type=Path, metavar="PNG", help="also write a colour image")
+    parser.add_argument("--backward", type=Path, metavar="FLOW",
+                        help="also write the backward flow IMG2 -> IMG1")
+    parser.add_argument("--label-format", default="trainid", choices=["trainid", "labelid"])
+    add_model_arguments(parser)
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """H x W x 3 uint8 RGB from any image file Pillow reads."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    except FileNotFoundError:
+        raise InputError(f"image not found: {path}") from None
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        raise InputError(f"cannot read image {path}: {exc}") from None
+
+
+def read_label_map(path: Path) -> np.ndarray:
+    """H x W uint8/uint16 label map from a PNG (grey or palette indices) or .npy."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        if path.suffix.lower() == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        else:
+            with Image.open(path) as im:
+                if im.mode not in ("L", "P", "I", "I;16", "I;16B"):
+                    raise InputError(f"{path}: a label map must be a single-channel image "
+                                     f"(grey or palette), got mode {im.mode}")
+                arr = np.asarray(im)
+    except FileNotFoundError:
+        raise InputError(f"label map not found: {path}") from None
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        raise InputError(f"cannot read label map {path}: {exc}") from None
+    if not np.issubdtype(arr.dtype, np.integer) or arr.ndim != 2:
+        raise InputError(f"{path}: label map must be a 2-D integer array, got "
+                         f"{arr.shape} {arr.dtype}")
+    if arr.size and (arr.min() < 0 or arr.max() > 65535):
+        raise InputError(f"{path}: label values out of range")
+    return arr.astype(np.uint16 if arr.max(initial=0) > 255 else np.uint8)
+
+
+def _check_out(path: Path) -> None:
+    from semarflow_core.flow_io import FLOW_EXTENSIONS
+
+    if path.suffix.lower() not in FLOW_EXTENSIONS:
+        raise InputError(f"{path}: unknown flow file type {path.suffix or '(none)'!r}; "
+                         "use .flo, .png (KITTI) or .npy")
+
+
+def run(args: argparse.Namespace) -> int:
+    for out in (args.out, args.backward):
+        if out is not None:
+            _check_out(out)
+    if args.color is not None and args.color.suffix.lower() != ".png":
+        raise InputError(f"--color must be a .png file, got {args.color}")
+    if (args.sem1 is None) != (args.sem2 is None):
+        raise InputError("give both SEM1 and SEM2 (or neither, for models without semantics)")
+    img1, img2 = read_rgb(args.img1), read_rgb(args.img2)
+    lab1 = read_label_map(args.sem1) if args.sem1 else None
+    lab2 = read_label_map(args.sem2) if args.sem2 else None
+
+    from semarflow_core.estimator import FlowEstimator
+    from semarflow_core.flow_io import write_flow
+
+    est = FlowEstimator(args.checkpoint, device=args.device, precision=args.precision,
+                        input_size=args.size, label_format=args.label_format)
+    if est.uses_semantics and lab1 is None:
+        raise InputError(f"the {est.config.name} model needs semantic maps: "
+                         "semarflow infer IMG1 IMG2 SEM1 SEM2 --out FLOW")
+    res = est.estimate(img1, img2, lab1, lab2, backward=args.backward is not None)
+    write_flow(args.out, res.forward)
+    if args.backward is not None:
+        write_flow(args.backward, res.backward)
+    if args.color is not None:
+        from PIL import Image
+
+        from semarflow_core.fileutil import atomic_write
+        from semarflow_core.flow_viz import flow_to_color
+
+        with atomic_write(args.color) as tmp:
+            Image.fromarray(flow_to_color(res.forward)).save(tmp, format="PNG")
+    mag = np.linalg.norm(res.forward, axis=-1)
+    print(f"wrote {args.out} ({res.forward.shape[1]}x{res.forward.shape[0]}, "
+          f"mean |flow| {mag.mean():.2f} px, max {mag.max():.2f} px)")
+    return 0
