@@ -14,7 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 
 # camera axes expressed in world coordinates at zero yaw/pitch/roll (columns x_c, y_c, z_c)
-_BASE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+_BASE = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0))
+
+
+def _mul(a, b) -> tuple:
+    """3 x 3 matrix product of nested tuples, in a fixed summation order."""
+    return tuple(tuple(a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j]
+                       for j in range(3)) for i in range(3))
 
 CAMERA_HEIGHT = 1.65  # metres above the road, as KITTI's left colour camera
 
@@ -57,15 +63,19 @@ class CameraPose:
     roll: float = 0.0
 
     def rotation(self) -> np.ndarray:
-        """R_wc: camera-frame vectors -> world-frame vectors (3 x 3, float64)."""
+        """R_wc: camera-frame vectors -> world-frame vectors (3 x 3, float64).
+
+        Multiplied out in plain Python floats (no BLAS), so it is bit-identical on every
+        machine."""
         cy, sy = math.cos(self.yaw), math.sin(self.yaw)
-        rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        rz = ((cy, -sy, 0.0), (sy, cy, 0.0), (0.0, 0.0, 1.0))
         cp, sp = math.cos(self.pitch), math.sin(self.pitch)
-        rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])  # about camera x
+        # pitch positive = looking down: rotates camera +z towards camera +y
+        rxt = ((1.0, 0.0, 0.0), (0.0, cp, sp), (0.0, -sp, cp))
         cr, sr = math.cos(self.roll), math.sin(self.roll)
-        rzc = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])  # about camera z
-        # pitch positive = looking down: rotating camera +z towards camera +y
-        return rz @ _BASE @ rx.T @ rzc
+        rzc = ((cr, -sr, 0.0), (sr, cr, 0.0), (0.0, 0.0, 1.0))
+        m = _mul(_mul(_mul(rz, _BASE), rxt), rzc)
+        return np.array(m, dtype=np.float64)
 
     def origin(self) -> np.ndarray:
         return np.array([self.x, self.y, self.z])
@@ -76,9 +86,11 @@ class CameraPose:
 
 
 def world_to_camera(points: np.ndarray, pose: CameraPose) -> np.ndarray:
-    """(..., 3) world points -> camera-frame points."""
-    rot = pose.rotation()
-    return (points - pose.origin()) @ rot
+    """(..., 3) world points -> camera-frame points (elementwise, no BLAS)."""
+    r = pose.rotation()
+    d = points - pose.origin()
+    return np.stack([d[..., 0] * r[0, j] + d[..., 1] * r[1, j] + d[..., 2] * r[2, j]
+                     for j in range(3)], -1)
 
 
 def project(points_cam: np.ndarray, k: Intrinsics) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import CameraPose, Intrinsics
+from .camera import CameraPose, Intrinsics, world_to_camera
 from .scene import ELLIPSOID, PLANE, PrimTable
 
 NEAR = 0.05  # metres
@@ -44,13 +44,12 @@ def screen_rects(table: PrimTable, pose: CameraPose, k: Intrinsics) -> np.ndarra
     box and the smallest depth of that box in front of the near plane (P x 5 float64);
     NaN rows for primitives entirely behind the near plane. The ground plane
     (primitive 0) gets the whole image and depth 0."""
-    rot = pose.rotation()
     # world corners of each primitive's bounding box
     loc = _CORNERS[None] * table.half[:, None, :]
     wx = table.cos[:, None] * loc[..., 0] - table.sin[:, None] * loc[..., 1]
     wy = table.sin[:, None] * loc[..., 0] + table.cos[:, None] * loc[..., 1]
     world = np.stack([wx, wy, loc[..., 2]], -1) + table.center[:, None, :]
-    cam = (world - pose.origin()) @ rot  # P x 8 x 3
+    cam = world_to_camera(world, pose)  # P x 8 x 3
     z = cam[..., 2]
     a, b = cam[:, _EDGES[:, 0]], cam[:, _EDGES[:, 1]]  # P x 12 x 3
     za, zb = a[..., 2], b[..., 2]

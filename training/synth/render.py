@@ -15,6 +15,7 @@ test, not a depth-map comparison.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,8 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     nlx, nly, nlz = _FACE_NX[face], _FACE_NY[face], _FACE_NZ[face]
     ell = np.flatnonzero(face == 6)
     if ell.size:
-        gx, gy, gz = lx[ell] / hx[ell] ** 2, ly[ell] / hy[ell] ** 2, lz[ell] / hz[ell] ** 2
+        gx, gy, gz = (lx[ell] / (hx[ell] * hx[ell]), ly[ell] / (hy[ell] * hy[ell]),
+                      lz[ell] / (hz[ell] * hz[ell]))
         gn = np.sqrt(gx * gx + gy * gy + gz * gz)
         nlx[ell], nly[ell], nlz[ell] = gx / gn, gy / gn, gz / gn
     nwx, nwy, nwz = c * nlx - s * nly, s * nlx + c * nly, nlz
@@ -164,8 +166,9 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
             alb[sel], hsem[sel] = tx.ground(surf, scene.ground)
         else:
             alb[sel] = tx.MATERIALS[int(m)](surf)
-    sun = np.asarray(scene.sun, np.float64)
-    sun = sun / np.linalg.norm(sun)
+    sx_, sy_, sz_ = (float(c) for c in scene.sun)
+    norm = math.sqrt(sx_ * sx_ + sy_ * sy_ + sz_ * sz_)
+    sun = np.array([sx_ / norm, sy_ / norm, sz_ / norm])
     diffuse = np.maximum(nwx * F32(sun[0]) + nwy * F32(sun[1]) + nwz * F32(sun[2]), 0.0)
     recv = np.flatnonzero((diffuse > 0) & ((mat == sc.M_GROUND) | (
         (mat == sc.M_SIDEWALK) & (face == 4))))
@@ -230,6 +233,12 @@ def to_uint8(rgb: np.ndarray, gain: float = 1.0, noise_sigma: float = 0.0,
     return np.clip(x + F32(0.5), 0, 255).astype(np.uint8)
 
 
+def _cos_sin(yaws: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = np.array([math.cos(a) for a in yaws.tolist()], np.float64)
+    s = np.array([math.sin(a) for a in yaws.tolist()], np.float64)
+    return c[idx], s[idx]
+
+
 def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     """Exact ground-truth flow from frame f1 to frame f2 (same scene, same intrinsics).
 
@@ -251,8 +260,10 @@ def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     x1, y1, z1 = o1[0] + t * dwx, o1[1] + t * dwy, o1[2] + t * dwz
     obj = f1.table.obj[p]
     q1, q2 = f1.table.obj_pose[obj], f2.table.obj_pose[obj]
-    c1, s1 = np.cos(q1[:, 2]), np.sin(q1[:, 2])
-    c2, s2 = np.cos(q2[:, 2]), np.sin(q2[:, 2])
+    # cos/sin per object in Python floats (vectorised transcendental functions may differ
+    # between CPUs in the last bit), then gathered per pixel
+    c1, s1 = _cos_sin(f1.table.obj_pose[:, 2], obj)
+    c2, s2 = _cos_sin(f2.table.obj_pose[:, 2], obj)
     rx, ry = x1 - q1[:, 0], y1 - q1[:, 1]
     lx, ly = c1 * rx + s1 * ry, c1 * ry - s1 * rx
     x2, y2 = q2[:, 0] + c2 * lx - s2 * ly, q2[:, 1] + s2 * lx + c2 * ly
