@@ -168,18 +168,45 @@ def cast_grid(table: PrimTable, pose: CameraPose, k: Intrinsics) -> Hits:
     return Hits(zbuf, pid, face)
 
 
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Concatenation of arange(lo[j], hi[j]) over j (vectorised)."""
+    n = hi - lo
+    keep = n > 0
+    lo, n = lo[keep], n[keep]
+    if n.size == 0:
+        return np.empty(0, np.int64)
+    ends = np.cumsum(n)
+    return np.arange(ends[-1]) + np.repeat(lo - (ends - n), n)
+
+
 def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray,
-                v: np.ndarray) -> Hits:
-    """Nearest hits of rays through arbitrary (sub-)pixel positions (1-D arrays u, v)."""
+                v: np.ndarray, max_depth: np.ndarray | None = None) -> Hits:
+    """Nearest hits of rays through arbitrary (sub-)pixel positions (1-D arrays u, v).
+
+    Rays are sorted by pixel row, then column, so the rays inside a primitive's screen
+    rectangle are one contiguous run per row (found by binary search). With `max_depth`
+    (per ray) only hits nearer than it are searched (an occlusion query): rays without
+    such a hit keep pid -1 and t = max_depth."""
     n = u.shape[0]
-    order = np.argsort(v, kind="stable")
+    span = float(k.width + 16)
+    rows = np.floor(v.astype(np.float64))
+    key = rows * span + (np.clip(u.astype(np.float64), -4.0, k.width + 4.0) + 6.0)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
     us, vs = u[order], v[order]
     dx, dy, dz = world_dirs(pose, k, us, vs)
     origin = pose.origin()
-    zbuf = np.full(n, np.inf, np.float32)
+    if max_depth is None:
+        zbuf = np.full(n, np.inf, np.float32)
+    else:
+        zbuf = max_depth[order].astype(np.float32)
     pid = np.full(n, SKY, np.int32)
     face = np.zeros(n, np.int8)
+    if n == 0:
+        return Hits(zbuf, pid, face)
+    rmin, rmax = rows.min(), rows.max()
     rects = screen_rects(table, pose, k)
+    margin = 0.5
     for i in _front_to_back(rects):
         umin, umax, vmin, vmax, zmin = rects[i]
         if table.shape[i] == PLANE:
@@ -187,11 +214,14 @@ def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray
             zi = zbuf
             t, f = intersect(table, i, origin, dx, dy, dz)
         else:
-            a, b = np.searchsorted(vs, np.array([vmin - 1.0, vmax + 1.0], vs.dtype))
-            if a >= b:
+            r0 = max(rmin, np.floor(vmin - margin))
+            r1 = min(rmax, np.floor(vmax + margin))
+            if r0 > r1:
                 continue
-            inside = (us[a:b] >= umin - 1.0) & (us[a:b] <= umax + 1.0)
-            idx = np.flatnonzero(inside) + a
+            base = np.arange(r0, r1 + 1.0) * span + 6.0
+            lo = np.searchsorted(key, base + max(umin - margin, -4.0))
+            hi = np.searchsorted(key, base + min(umax + margin, k.width + 4.0), side="right")
+            idx = _ranges(lo, hi)
             if idx.size == 0:
                 continue
             zi = zbuf[idx]

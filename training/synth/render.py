@@ -259,17 +259,20 @@ def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     dwz = r1[2, 0] * xc + r1[2, 1] * yc + r1[2, 2]
     x1, y1, z1 = o1[0] + t * dwx, o1[1] + t * dwy, o1[2] + t * dwz
     obj = f1.table.obj[p]
-    q1, q2 = f1.table.obj_pose[obj], f2.table.obj_pose[obj]
-    # cos/sin per object in Python floats (vectorised transcendental functions may differ
-    # between CPUs in the last bit), then gathered per pixel
-    c1, s1 = _cos_sin(f1.table.obj_pose[:, 2], obj)
-    c2, s2 = _cos_sin(f2.table.obj_pose[:, 2], obj)
-    rx, ry = x1 - q1[:, 0], y1 - q1[:, 1]
-    lx, ly = c1 * rx + s1 * ry, c1 * ry - s1 * rx
-    x2, y2 = q2[:, 0] + c2 * lx - s2 * ly, q2[:, 1] + s2 * lx + c2 * ly
-    static = ~f1.table.obj_moving[obj]
-    x2 = np.where(static, x1, x2)
-    y2 = np.where(static, y1, y2)
+    moving = f1.table.obj_moving[obj]
+    x2, y2 = x1.copy(), y1.copy()  # static world: the point stays where it is
+    mi = np.flatnonzero(moving)
+    if mi.size:
+        om = obj[mi]
+        q1, q2 = f1.table.obj_pose[om], f2.table.obj_pose[om]
+        # cos/sin per object in Python floats (vectorised transcendental functions may
+        # differ between CPUs in the last bit), then gathered per pixel
+        c1, s1 = _cos_sin(f1.table.obj_pose[:, 2], om)
+        c2, s2 = _cos_sin(f2.table.obj_pose[:, 2], om)
+        rx, ry = x1[mi] - q1[:, 0], y1[mi] - q1[:, 1]
+        lx, ly = c1 * rx + s1 * ry, c1 * ry - s1 * rx
+        x2[mi] = q2[:, 0] + c2 * lx - s2 * ly
+        y2[mi] = q2[:, 1] + s2 * lx + c2 * ly
     r2, o2 = f2.pose.rotation(), f2.pose.origin()
     ex, ey, ez = x2 - o2[0], y2 - o2[1], z1 - o2[2]
     cx2 = r2[0, 0] * ex + r2[1, 0] * ey + r2[2, 0] * ez
@@ -285,11 +288,13 @@ def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     valid_occ[idx] = front
     inside = front & (u2 >= 0) & (u2 <= w - 1) & (v2 >= 0) & (v2 <= h - 1)
     ii = np.flatnonzero(inside)
-    vis = cast_points(f2.table, f2.pose, k, u2[ii].astype(F32), v2[ii].astype(F32))
-    seen = vis.t.astype(np.float64) >= cz2[ii] * (1.0 - VIS_REL_TOL) - VIS_ABS_TOL
+    # occlusion query: is anything nearer than the point itself on the ray through p + F?
+    limit = cz2[ii] * (1.0 - VIS_REL_TOL) - VIS_ABS_TOL
+    vis = cast_points(f2.table, f2.pose, k, u2[ii].astype(F32), v2[ii].astype(F32),
+                      max_depth=np.nextafter(limit.astype(F32), F32(np.inf)))
+    seen = vis.pid < 0
     valid_noc = np.zeros(h * w, bool)
     valid_noc[idx[ii[seen]]] = True
-    moving = f1.table.obj_moving[obj]
     obj_map = np.zeros(h * w, np.uint8)
     obj_map[idx[moving]] = np.minimum(obj[moving], 255).astype(np.uint8)
     return {"flow": flow.reshape(h, w, 2), "valid_occ": valid_occ.reshape(h, w),
