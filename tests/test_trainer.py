@@ -62,14 +62,14 @@ def test_short_run_lowers_photometric_loss(tmp_path):
     data = make_sequences(tmp_path / "seq", n_seq=1, n_frames=2)
     cfg = tiny_config(data, ckpt_every=100, val_every=100)
     cfg["data"].update(hflip=False, swap=False)
-    cfg["optim"].update(iters=12, batch_size=1,
+    cfg["optim"].update(iters=10, batch_size=1,
                         lr=[{"start": 0, "type": "constant", "lr": 2e-4}])
     cfg["loss"]["stage1"] = 1000
     cfg["ar"]["enabled"] = False
     cfg["sem_aug"]["enabled"] = False
     run_training(resolve(cfg), out=tmp_path / "run")
     losses = [v for _, v in sorted(_losses(tmp_path / "run").items())]
-    assert len(losses) == 12
+    assert len(losses) == 10
     assert sum(losses[-3:]) / 3 < 0.8 * sum(losses[:3]) / 3
 
 
@@ -105,7 +105,7 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
     bench = make_benchmark(tmp_path / "bench", n_pairs=1)
     iters = 7
     cfg = tiny_config(data, bench, ckpt_every=3, val_every=1000)
-    cfg["optim"]["iters"] = iters
+    cfg["optim"].update(iters=iters, batch_size=1)
     cfg_path = tmp_path / "cfg.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     killed = _cli([str(cfg_path), "--out", str(tmp_path / "b"), "--max-iters", "1000"])

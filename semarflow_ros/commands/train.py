@@ -44,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = None if args.resume else load_config(args.config, args.overrides)
     result = run_training(cfg, out=args.out, resume=args.resume, max_iters=args.max_iters,
                           overrides=args.overrides if args.resume else None)
+    import os
+
+    if int(os.environ.get("RANK", "0")) != 0:
+        return 0
     val = result["validation"]
     summary = " ".join(f"{k}={v:.4g}" for k, v in val.items() if k.endswith(("EPE_all", "Fl_all")))
     print(f"run {result['run_dir']}: {result['iteration']} iterations {summary}".rstrip())
