@@ -264,42 +264,48 @@ def sidewalk(s: Surf) -> np.ndarray:
 
 
 def building(s: Surf) -> np.ndarray:
+    """Facade: plaster or brick, a window grid with frames above the ground floor, shop
+    windows below; dark roof."""
     wall_n = fbm2(s.a, s.b, s.seed, s.foot, 0.7, 3)
     alb = _tint(s.color, F32(0.3) * wall_n)
-    brick = s.params[:, 3] > 0.5
-    if brick.any():
-        row = np.floor(s.b / F32(0.075)).astype(np.int64)
+    bi = np.flatnonzero(s.params[:, 3] > 0.5)
+    if bi.size:
+        a, b, fa, fb = s.a[bi], s.b[bi], s.fa[bi], s.fb[bi]
+        row = np.floor(b / F32(0.075)).astype(np.int32)
         shift = (row & 1).astype(F32) * F32(0.125)
-        mortar = np.maximum(F32(1.0) - pulse(s.b, 0.075, 0.065, s.fb),
-                            F32(1.0) - pulse(s.a + shift, 0.25, 0.235, s.fa))
-        mortar = mortar * _fade(s.fb, 1.0 / 0.3)
-        bcol = _tint(s.color, F32(0.35) * (cell_random(np.floor((s.a + shift) / F32(0.25)).astype(
-            np.int64), row, s.seed) - F32(0.5)) * _fade(s.foot, 1 / 0.5))
-        bricks = mix(bcol, _grey(np.full(s.a.shape, 0.7, F32)), mortar * F32(0.8))
-        alb = np.where(brick[:, None], bricks, alb)
-    vertical = s.face < 4
-    sx, fh, ww = s.params[:, 0], s.params[:, 1], s.params[:, 2]
-    wh = fh * F32(0.55)
-    upper = band(s.b, fh, s.half[:, 2] * 2 - 0.5, s.fb)
-    win_a = pulse(s.a, sx, sx * ww, s.fa, offset=sx * (1 - ww) / 2)
-    win_b = pulse(s.b, fh, wh, s.fb, offset=fh * 0.25)
-    frame = win_a * win_b * upper
-    glass = (pulse(s.a, sx, sx * ww - 0.16, s.fa, offset=sx * (1 - ww) / 2 + 0.08)
-             * pulse(s.b, fh, wh - 0.16, s.fb, offset=fh * 0.25 + 0.08) * upper)
-    wi = np.floor(s.a / sx).astype(np.int64)
-    wj = np.floor(s.b / fh).astype(np.int64)
-    refl = (cell_random(wi, wj, s.seed + 3) - F32(0.5)) * _fade(s.foot, 1.0 / sx.max())
-    glass_col = _tint(s.color2, F32(0.8) * refl + F32(0.15) * fbm2(s.a, s.b, s.seed + 9,
-                                                                   s.foot, 1.5, 2))
-    frame_col = _grey(np.full(s.a.shape, 0.75, F32))
-    # ground floor: shop windows / doors
-    shop = band(s.b, 0.4, fh * 0.8, s.fb) * pulse(s.a, sx * 2, sx * 1.4, s.fa, offset=sx * 0.3)
-    w = np.where(vertical, frame, 0.0).astype(F32)
-    alb = mix(alb, frame_col, w)
-    alb = mix(alb, glass_col, np.where(vertical, np.maximum(glass, shop * F32(0.9)), 0.0)
-              .astype(F32))
-    roof = _grey(np.full(s.a.shape, 0.25, F32))
-    return np.where((s.face == 4)[:, None], roof, alb)
+        mortar = np.maximum(F32(1.0) - pulse(b, 0.075, 0.065, fb),
+                            F32(1.0) - pulse(a + shift, 0.25, 0.235, fa))
+        mortar = mortar * _fade(fb, 1.0 / 0.3)
+        col = np.floor((a + shift) / F32(0.25))
+        tone = (cell_random(col, row, s.seed.take(bi)) - F32(0.5)) * _fade(
+            np.maximum(fa, fb), 1 / 0.5)
+        bcol = _tint(s.color[bi], F32(0.35) * tone)
+        alb[bi] = mix(bcol, _grey(np.full(bi.shape, 0.7, F32)), mortar * F32(0.8))
+    vi = np.flatnonzero(s.face < 4)
+    if vi.size:
+        a, b, fa, fb = s.a[vi], s.b[vi], s.fa[vi], s.fb[vi]
+        sx, fh, ww = s.params[vi, 0], s.params[vi, 1], s.params[vi, 2]
+        wh = fh * F32(0.55)
+        upper = band(b, fh, s.half[vi, 2] * 2 - 0.5, fb)
+        frame = (pulse(a, sx, sx * ww, fa, offset=sx * (1 - ww) / 2)
+                 * pulse(b, fh, wh, fb, offset=fh * 0.25) * upper)
+        glass = (pulse(a, sx, sx * ww - 0.16, fa, offset=sx * (1 - ww) / 2 + 0.08)
+                 * pulse(b, fh, wh - 0.16, fb, offset=fh * 0.25 + 0.08) * upper)
+        # ground floor: shop windows / doors
+        shop = band(b, 0.4, fh * 0.8, fb) * pulse(a, sx * 2, sx * 1.4, fa, offset=sx * 0.3)
+        glass = np.maximum(glass, shop * F32(0.9))
+        out = mix(alb[vi], _grey(np.full(vi.shape, 0.75, F32)), frame)
+        gi = np.flatnonzero(glass > 0)
+        if gi.size:
+            ga, gb, gs = a[gi], b[gi], s.seed.take(vi[gi])
+            foot = np.maximum(fa[gi], fb[gi])
+            refl = (cell_random(np.floor(ga / sx[gi]), np.floor(gb / fh[gi]), gs + 3)
+                    - F32(0.5)) * _fade(foot * (F32(1.0) / sx[gi]), 1.0)
+            glass_col = _tint(s.color2[vi[gi]], F32(0.8) * refl + F32(0.15) * fbm2(
+                ga, gb, gs + 9, foot, 1.5, 2))
+            out[gi] = mix(out[gi], glass_col, glass[gi])
+        alb[vi] = out
+    return np.where((s.face == 4)[:, None], _grey(np.full(s.a.shape, 0.25, F32)), alb)
 
 
 def wall(s: Surf) -> np.ndarray:
@@ -371,7 +377,7 @@ def trunk(s: Surf) -> np.ndarray:
 
 
 def car_body(s: Surf) -> np.ndarray:
-    n = fbm2(s.a, s.b, s.seed, s.foot, 2.0, 2)
+    n = fbm2(s.a, s.b, s.seed, s.foot, 2.0, 1)
     alb = _tint(s.color, F32(0.08) * n)
     side = (s.face == 2) | (s.face == 3)
     hx = s.half[:, 0]
@@ -399,8 +405,8 @@ def car_body(s: Surf) -> np.ndarray:
 
 
 def car_cabin(s: Surf) -> np.ndarray:
-    base = _tint(s.color, F32(0.08) * fbm2(s.a, s.b, s.seed, s.foot, 2.0, 2))
-    glass = _tint(s.color2, F32(0.6) * fbm2(s.a, s.b, s.seed + 4, s.foot, 0.6, 3))
+    base = _tint(s.color, F32(0.08) * fbm2(s.a, s.b, s.seed, s.foot, 2.0, 1))
+    glass = _tint(s.color2, F32(0.6) * fbm2(s.a, s.b, s.seed + 4, s.foot, 0.6, 2))
     side = (s.face == 2) | (s.face == 3)
     length = s.half[:, 0] * 2
     win = band(s.b, 0.06, s.half[:, 2] * 2 - 0.06, s.fb)
@@ -412,7 +418,7 @@ def car_cabin(s: Surf) -> np.ndarray:
 
 
 def truck(s: Surf) -> np.ndarray:
-    n = fbm2(s.a, s.b, s.seed, s.foot, 0.5, 3)
+    n = fbm2(s.a, s.b, s.seed, s.foot, 0.5, 2)
     ribs = F32(1.0) - pulse(s.a, 0.6, 0.52, s.fa)
     stripe = band(s.b, s.half[:, 2] * 0.6, s.half[:, 2] * 0.9, s.fb)
     alb = _tint(s.color, F32(0.2) * n - F32(0.25) * ribs)
@@ -421,11 +427,11 @@ def truck(s: Surf) -> np.ndarray:
 
 
 def bus(s: Surf) -> np.ndarray:
-    alb = _tint(s.color, F32(0.1) * fbm2(s.a, s.b, s.seed, s.foot, 1.0, 2))
+    alb = _tint(s.color, F32(0.1) * fbm2(s.a, s.b, s.seed, s.foot, 1.0, 1))
     h = s.half[:, 2] * 2
     win_b = band(s.b, h * 0.45, h * 0.85, s.fb)
     pillars = pulse(s.a, 1.6, 1.45, s.fa, offset=0.1)
-    glass = _tint(s.color2, F32(0.5) * fbm2(s.a, s.b, s.seed + 3, s.foot, 0.4, 2))
+    glass = _tint(s.color2, F32(0.5) * fbm2(s.a, s.b, s.seed + 3, s.foot, 0.4, 1))
     side = (s.face == 2) | (s.face == 3)
     w = np.where(side, win_b * pillars, np.where(s.face <= 1, win_b, 0.0))
     alb = mix(alb, glass, w.astype(F32))
