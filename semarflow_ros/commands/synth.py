@@ -74,8 +74,15 @@ def _progress(enabled: bool, what: str):
     return report
 
 
-def _write_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise: bool,
-               force: bool, progress) -> dict[str, int]:
+def write_sequence_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise: bool,
+                       force: bool, progress) -> dict[str, int]:
+    """Render a `length`-frame drive from `seed` into a rosbag2 MCAP bag at `path`.
+
+    Topics: /camera/image_raw (rgb8), /camera/semantic (mono8 trainIds),
+    /camera/camera_info and /ground_truth/flow (32FC2, previous -> current; NaN where
+    undefined). Used by `semarflow synth --bag` and by `semarflow demo`.
+    Returns the message count per topic.
+    """
     import numpy as np
 
     from bags.io import BagWriter
@@ -169,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bag is not None:
         if args.bag.exists() and not args.force:
             raise InputError(f"{args.bag}: exists already (pass --force to replace it)")
-        counts = _write_bag(args.bag, seed, length, size, args.noise == "on", args.force,
+        counts = write_sequence_bag(args.bag, seed, length, size, args.noise == "on", args.force,
                             _progress(show, "frames"))
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
     return 0
