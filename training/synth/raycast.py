@@ -12,6 +12,7 @@ ellipsoid; 7 = ground plane. Primitive id -1 = sky (no hit).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -72,50 +73,53 @@ def screen_rects(table: PrimTable, pose: CameraPose, k: Intrinsics) -> np.ndarra
 
 
 def intersect(table: PrimTable, i: int, origin: np.ndarray, dx: np.ndarray, dy: np.ndarray,
-              dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hit depth (inf = miss) and face code of primitive i for world-frame ray directions
-    (dx, dy, dz: float32 arrays of any one shape) from `origin` (world, 3)."""
-    shape = table.shape[i]
-    c, s = np.float32(table.cos[i]), np.float32(table.sin[i])
-    o = origin - table.center[i]
-    ox = np.float32(table.cos[i] * o[0] + table.sin[i] * o[1])
-    oy = np.float32(-table.sin[i] * o[0] + table.cos[i] * o[1])
-    oz = np.float32(o[2])
+              dz: np.ndarray, zbuf: np.ndarray, idz: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rays (world-frame directions dx, dy, dz: float32 arrays of one shape, from `origin`)
+    that hit primitive i nearer than `zbuf`: returns (mask, their depths, their face codes).
+    `idz` = 1 / dz if the caller has it already. Call inside `np.errstate(all="ignore")`
+    (divisions by zero and NaNs of missed rays are expected)."""
+    shape, c, s, cx, cy, cz, hx, hy, hz = table.rows[i]
     if shape == PLANE:
-        with np.errstate(divide="ignore"):
-            t = np.float32(-origin[2]) / dz
-        t[~(t > NEAR)] = np.inf
-        return t, np.full(t.shape, 7, np.int8)
+        t = -float(origin[2]) * (1.0 / dz if idz is None else idz)
+        closer = (t > NEAR) & (t < zbuf)
+        tc = t[closer]
+        return closer, tc, np.full(tc.shape, 7, np.int8)
+    o0, o1, oz = float(origin[0]) - cx, float(origin[1]) - cy, float(origin[2]) - cz
+    ox, oy = c * o0 + s * o1, c * o1 - s * o0
     lx = c * dx + s * dy
     ly = c * dy - s * dx
-    hx, hy, hz = (np.float32(h) for h in table.half[i])
     if shape == ELLIPSOID:
         ax, ay, az = lx / hx, ly / hy, dz / hz
         px, py, pz = ox / hx, oy / hy, oz / hz
         qa = ax * ax + ay * ay + az * az
         qb = ax * px + ay * py + az * pz
-        qc = np.float32(px * px + py * py + pz * pz - 1.0)
+        qc = px * px + py * py + pz * pz - 1.0
         disc = qb * qb - qa * qc
-        with np.errstate(invalid="ignore"):
-            t = (-qb - np.sqrt(disc)) / qa
-        t[~((disc >= 0) & (t > NEAR))] = np.inf
-        return t, np.full(t.shape, 6, np.int8)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / dz
-        t0, t1 = (-hx - ox) * ix, (hx - ox) * ix
-        nx, fx = np.minimum(t0, t1), np.maximum(t0, t1)
-        t0, t1 = (-hy - oy) * iy, (hy - oy) * iy
-        ny, fy = np.minimum(t0, t1), np.maximum(t0, t1)
-        t0, t1 = (-hz - oz) * iz, (hz - oz) * iz
-        nz, fz = np.minimum(t0, t1), np.maximum(t0, t1)
+        t = (-qb - np.sqrt(disc)) / qa
+        closer = (t > NEAR) & (t < zbuf)  # NaN (no real root) compares False
+        tc = t[closer]
+        return closer, tc, np.full(tc.shape, 6, np.int8)
+    ix, iy = 1.0 / lx, 1.0 / ly
+    iz = 1.0 / dz if idz is None else idz
+    t0, t1 = (-hx - ox) * ix, (hx - ox) * ix
+    nx, tf = np.minimum(t0, t1), np.maximum(t0, t1)
+    t0, t1 = (-hy - oy) * iy, (hy - oy) * iy
+    ny = np.minimum(t0, t1)
+    np.minimum(tf, np.maximum(t0, t1), out=tf)
+    t0, t1 = (-hz - oz) * iz, (hz - oz) * iz
+    nz = np.minimum(t0, t1)
+    np.minimum(tf, np.maximum(t0, t1), out=tf)
     tn = np.maximum(np.maximum(nx, ny), nz)
-    tf = np.minimum(np.minimum(fx, fy), fz)
-    hit = (tn <= tf) & (tn > NEAR)
-    t = np.where(hit, tn, np.float32(np.inf))
-    # entering face: axis of the largest near distance; normal opposite to the ray
-    face = np.where(tn == nx, np.where(lx > 0, 1, 0),
-                    np.where(tn == ny, np.where(ly > 0, 3, 2), np.where(dz > 0, 5, 4)))
-    return t, face.astype(np.int8)
+    closer = (tn <= tf) & (tn > NEAR) & (tn < zbuf)
+    tc = tn[closer]
+    # entering face, only for the rays that take this hit: axis of the largest near
+    # distance, normal opposite to the ray
+    on_x, on_y = nx[closer] == tc, ny[closer] == tc
+    face = np.where(on_x, np.where(lx[closer] > 0, 1, 0),
+                    np.where(on_y, np.where(ly[closer] > 0, 3, 2),
+                             np.where(dz[closer] > 0, 5, 4))).astype(np.int8)
+    return closer, tc, face
 
 
 def world_dirs(pose: CameraPose, k: Intrinsics, u: np.ndarray, v: np.ndarray
@@ -138,33 +142,38 @@ def cast_grid(table: PrimTable, pose: CameraPose, k: Intrinsics) -> Hits:
     """Nearest hits of the rays through all pixel centres (H x W arrays)."""
     h, w = k.height, k.width
     r = pose.rotation().astype(np.float32)
-    xs = ((np.arange(w) - k.cx) / k.fx).astype(np.float32)
-    ys = ((np.arange(h) - k.cy) / k.fy).astype(np.float32)
+    xs = ((np.arange(w) - k.cx) / k.fx).astype(np.float32)[None, :]
+    ys = ((np.arange(h) - k.cy) / k.fy).astype(np.float32)[:, None]
+    dx = r[0, 0] * xs + (r[0, 1] * ys + r[0, 2])
+    dy = r[1, 0] * xs + (r[1, 1] * ys + r[1, 2])
+    dz = r[2, 0] * xs + (r[2, 1] * ys + r[2, 2])
+    with np.errstate(divide="ignore"):
+        idz = np.float32(1.0) / dz
     origin = pose.origin()
     zbuf = np.full((h, w), np.inf, np.float32)
     pid = np.full((h, w), SKY, np.int32)
     face = np.zeros((h, w), np.int8)
     rects = screen_rects(table, pose, k)
+    order = _front_to_back(rects)
+    rl = rects.tolist()
     # front to back, so that primitives hidden behind nearer ones are skipped (exactly:
     # only when their nearest possible depth is behind every hit already in their rect)
-    for i in _front_to_back(rects):
-        umin, umax, vmin, vmax, zmin = rects[i]
-        u0, u1 = max(0, int(np.floor(umin))), min(w, int(np.ceil(umax)) + 1)
-        v0, v1 = max(0, int(np.floor(vmin))), min(h, int(np.ceil(vmax)) + 1)
-        if u0 >= u1 or v0 >= v1:
-            continue
-        zb = zbuf[v0:v1, u0:u1]
-        if zmin >= zb.max():
-            continue
-        xb, yb = xs[None, u0:u1], ys[v0:v1, None]
-        dx = r[0, 0] * xb + (r[0, 1] * yb + r[0, 2])
-        dy = r[1, 0] * xb + (r[1, 1] * yb + r[1, 2])
-        dz = r[2, 0] * xb + (r[2, 1] * yb + r[2, 2])
-        t, f = intersect(table, i, origin, dx, dy, dz)
-        closer = t < zb
-        zb[closer] = t[closer]
-        pid[v0:v1, u0:u1][closer] = i
-        face[v0:v1, u0:u1][closer] = f[closer]
+    with np.errstate(all="ignore"):
+        for i in order.tolist():
+            umin, umax, vmin, vmax, zmin = rl[i]
+            u0, u1 = max(0, math.floor(umin)), min(w, math.ceil(umax) + 1)
+            v0, v1 = max(0, math.floor(vmin)), min(h, math.ceil(vmax) + 1)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            blk = (slice(v0, v1), slice(u0, u1))
+            zb = zbuf[blk]
+            if zmin >= zb.max():
+                continue
+            closer, tc, fc = intersect(table, i, origin, dx[blk], dy[blk], dz[blk], zb,
+                                       idz[blk])
+            zb[closer] = tc
+            pid[blk][closer] = i
+            face[blk][closer] = fc
     return Hits(zbuf, pid, face)
 
 
@@ -204,35 +213,37 @@ def cast_points(table: PrimTable, pose: CameraPose, k: Intrinsics, u: np.ndarray
     face = np.zeros(n, np.int8)
     if n == 0:
         return Hits(zbuf, pid, face)
-    rmin, rmax = rows.min(), rows.max()
+    rmin, rmax = float(rows.min()), float(rows.max())
     rects = screen_rects(table, pose, k)
+    prims = _front_to_back(rects).tolist()
+    rl = rects.tolist()
     margin = 0.5
-    for i in _front_to_back(rects):
-        umin, umax, vmin, vmax, zmin = rects[i]
-        if table.shape[i] == PLANE:
-            idx = np.arange(n)
-            zi = zbuf
-            t, f = intersect(table, i, origin, dx, dy, dz)
-        else:
-            r0 = max(rmin, np.floor(vmin - margin))
-            r1 = min(rmax, np.floor(vmax + margin))
-            if r0 > r1:
-                continue
-            base = np.arange(r0, r1 + 1.0) * span + 6.0
-            lo = np.searchsorted(key, base + max(umin - margin, -4.0))
-            hi = np.searchsorted(key, base + min(umax + margin, k.width + 4.0), side="right")
-            idx = _ranges(lo, hi)
-            if idx.size == 0:
-                continue
-            zi = zbuf[idx]
-            if zmin >= zi.max():
-                continue
-            t, f = intersect(table, i, origin, dx[idx], dy[idx], dz[idx])
-        closer = t < zi
-        ci = idx[closer]
-        zbuf[ci] = t[closer]
-        pid[ci] = i
-        face[ci] = f[closer]
+    ulo, uhi = -4.0, k.width + 4.0
+    with np.errstate(all="ignore"):
+        for i in prims:
+            umin, umax, vmin, vmax, zmin = rl[i]
+            if table.rows[i][0] == PLANE:
+                closer, tc, fc = intersect(table, i, origin, dx, dy, dz, zbuf)
+                ci = np.flatnonzero(closer)
+            else:
+                r0 = max(rmin, math.floor(vmin - margin))
+                r1 = min(rmax, math.floor(vmax + margin))
+                if r0 > r1:
+                    continue
+                base = np.arange(r0, r1 + 1.0) * span + 6.0
+                lo = np.searchsorted(key, base + max(umin - margin, ulo))
+                hi = np.searchsorted(key, base + min(umax + margin, uhi), side="right")
+                idx = _ranges(lo, hi)
+                if idx.size == 0:
+                    continue
+                zi = zbuf[idx]
+                if zmin >= zi.max():
+                    continue
+                closer, tc, fc = intersect(table, i, origin, dx[idx], dy[idx], dz[idx], zi)
+                ci = idx[closer]
+            zbuf[ci] = tc
+            pid[ci] = i
+            face[ci] = fc
     out_t = np.empty_like(zbuf)
     out_p = np.empty_like(pid)
     out_f = np.empty_like(face)

@@ -188,6 +188,10 @@ class PrimTable:
         if self.geo is None:
             self.geo = np.stack([self.cos, self.sin, *self.center.T, *self.half.T]).astype(
                 np.float32)
+        # the same as Python floats per primitive, for the ray caster's per-primitive setup
+        self.rows = [(int(sh), *g) for sh, g in zip(
+            self.shape.tolist(), np.stack([self.cos, self.sin, *self.center.T,
+                                           *self.half.T], 1).tolist(), strict=True)]
 
     @classmethod
     def build(cls, scene: Scene, t: float) -> PrimTable:
