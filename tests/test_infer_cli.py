@@ -59,16 +59,15 @@ def test_infer_writes_every_format(scene, tmp_path, capsys):
     imgs = [np.asarray(Image.open(scene / n)) for n in ("a.png", "b.png", "sa.png", "sb.png")]
     ref = est.estimate(*imgs, backward=True)
     np.testing.assert_allclose(flow, ref.forward, atol=1e-5)
-    bw, _ = read_flow(tmp_path / "bw.flo")
+    bw, valid = read_flow(tmp_path / "bw.flo")
     np.testing.assert_allclose(bw, ref.backward, atol=1e-5)
+    assert valid.all()
     color = np.asarray(Image.open(tmp_path / "c.png"))
     assert color.shape == (50, 90, 3) and color.dtype == np.uint8
-    for ext in (".flo", ".png"):
-        assert main(_args(scene, "--out", str(tmp_path / f"f{ext}"))) == 0
-        got, valid = read_flow(tmp_path / f"f{ext}")
-        tol = 1 / 64 if ext == ".png" else 1e-5  # KITTI PNG stores 1/64 px steps
-        np.testing.assert_allclose(got, ref.forward, atol=tol)
-        assert valid.all()
+    assert main(_args(scene, "--out", str(tmp_path / "f.png"))) == 0
+    got, valid = read_flow(tmp_path / "f.png")
+    np.testing.assert_allclose(got, ref.forward, atol=1 / 64)  # KITTI PNG: 1/64 px steps
+    assert valid.all()
 
 
 @pytest.mark.parametrize("edit, match", [
