@@ -183,6 +183,22 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     return rgb, sem
 
 
+def semantics(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
+              hits: Hits) -> np.ndarray:
+    """trainIds of the pixel-centre hits (H x W uint8): the primitive's class, road or
+    terrain on the ground plane, sky where nothing is hit."""
+    sem = np.where(hits.pid >= 0, table.train_id[np.maximum(hits.pid, 0)],
+                   SKY_TRAIN_ID).astype(np.uint8)
+    gv, gu = np.nonzero(hits.pid == 0)
+    if gv.size:
+        dx, dy, _ = world_dirs(pose, k, gu.astype(F32), gv.astype(F32))
+        t = hits.t[gv, gu]
+        o = pose.origin().astype(F32)
+        road = tx.is_road(o[0] + t * dx, o[1] + t * dy, scene.ground)
+        sem[gv, gu] = np.where(road, 0, 9)
+    return sem
+
+
 def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = True
                  ) -> Frame:
     """Render the scene at time t (seconds) with intrinsics k."""
@@ -190,34 +206,35 @@ def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = T
     pose = scene.ego.pose(t)
     hits = cast_grid(table, pose, k)
     h, w = k.height, k.width
-    vv, uu = np.divmod(np.arange(h * w), w)
-    u, v = uu.astype(F32), vv.astype(F32)
-    flat = Hits(hits.t.ravel(), hits.pid.ravel(), hits.face.ravel())
-    rgb, sem = shade(scene, table, pose, k, u, v, flat)
-    rgb = rgb.reshape(h, w, 3)
-    sem = sem.reshape(h, w)
-    edge_frac = 0.0
+    sem = semantics(scene, table, pose, k, hits)
+    edge = np.zeros((h, w), bool)
     if supersample:
-        key = hits.pid.astype(np.int64) * 64 + hits.face * 8 + (sem.astype(np.int64) & 7)
-        key = key * 32 + sem
-        edge = np.zeros((h, w), bool)
+        key = (hits.pid.astype(np.int64) * 8 + hits.face) * 256 + sem
         dh = key[:, 1:] != key[:, :-1]
         edge[:, 1:] |= dh
         edge[:, :-1] |= dh
         dv = key[1:] != key[:-1]
         edge[1:] |= dv
         edge[:-1] |= dv
-        ei = np.flatnonzero(edge)
-        edge_frac = ei.size / float(h * w)
-        if ei.size:
-            eu, ev = u[ei], v[ei]
-            su = np.concatenate([eu + F32(ox) for ox, _ in _SUBPIXEL])
-            sv = np.concatenate([ev + F32(oy) for _, oy in _SUBPIXEL])
-            sh = cast_points(table, pose, k, su, sv)
-            srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5)
-            srgb = srgb.reshape(4, ei.size, 3)
-            mean = (srgb[0] + srgb[1] + srgb[2] + srgb[3]) * F32(0.25)
-            rgb.reshape(-1, 3)[ei] = mean
+    rgb = np.empty((h * w, 3), F32)
+    # interior pixels: one ray at the pixel centre (textures are footprint-filtered)
+    ni = np.flatnonzero(~edge)
+    vv, uu = np.divmod(ni, w)
+    rgb[ni], _ = shade(scene, table, pose, k, uu.astype(F32), vv.astype(F32),
+                       Hits(hits.t.ravel()[ni], hits.pid.ravel()[ni], hits.face.ravel()[ni]))
+    # boundary pixels (object, face or class changes): mean of 2 x 2 sub-pixel rays
+    ei = np.flatnonzero(edge)
+    if ei.size:
+        ev, eu = np.divmod(ei, w)
+        eu, ev = eu.astype(F32), ev.astype(F32)
+        su = np.concatenate([eu + F32(ox) for ox, _ in _SUBPIXEL])
+        sv = np.concatenate([ev + F32(oy) for _, oy in _SUBPIXEL])
+        sh = cast_points(table, pose, k, su, sv)
+        srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5)
+        srgb = srgb.reshape(4, ei.size, 3)
+        rgb[ei] = (srgb[0] + srgb[1] + srgb[2] + srgb[3]) * F32(0.25)
+    rgb = rgb.reshape(h, w, 3)
+    edge_frac = ei.size / float(h * w)
     return Frame(rgb, sem, hits, table, pose, t, edge_frac)
 
 

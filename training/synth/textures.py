@@ -206,11 +206,17 @@ def _tint(color: np.ndarray, k: np.ndarray) -> np.ndarray:
     return color * (F32(1.0) + k)[:, None]
 
 
+def is_road(x: np.ndarray, y: np.ndarray, g: sc.GroundLayout) -> np.ndarray:
+    """Whether ground-plane points (world x, y) are road (else terrain)."""
+    road = (x >= g.road_left) & (x <= g.road_right)
+    if g.has_crossing:
+        road |= (y >= g.cross_y0) & (y <= g.cross_y1)
+    return road
+
+
 def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
     """Road (asphalt, lane markings, zebra) or terrain; returns albedo and trainIds."""
-    road = (s.wx >= g.road_left) & (s.wx <= g.road_right)
-    if g.has_crossing:
-        road |= (s.wy >= g.cross_y0) & (s.wy <= g.cross_y1)
+    road = is_road(s.wx, s.wy, g)
     alb = np.empty((road.size, 3), F32)
     ri, ti = np.flatnonzero(road), np.flatnonzero(~road)
     seed = g.tex_seed
