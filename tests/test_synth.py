@@ -47,6 +47,7 @@ def test_pair_contents(pairs):
         assert (d["valid_noc"] <= d["valid_occ"]).all()
         assert 0.3 < d["valid_noc"].mean() <= d["valid_occ"].mean()
         assert (d["flow_occ"][~d["valid_occ"]] == 0).all()
+        assert np.abs(d["flow_occ"]).max() < 500  # representable in KITTI 16-bit PNGs
         moving = d["obj_map"] > 0
         assert moving.any() and (d["valid_occ"] | ~moving | sky).all()
         assert np.isin(d["sem1"][moving], (*L.VEHICLES, *L.PERSONS, *L.TWO_WHEELERS)).all()

@@ -35,6 +35,7 @@ _FACE_AXIS = np.array([0, 0, 1, 1, 2, 2, 1, 2], np.int8)
 _SUBPIXEL = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
 VIS_REL_TOL = 1e-3
 VIS_ABS_TOL = 1e-3
+MAX_FLOW = 500.0  # px; larger motion (points passing the camera) has no ground truth
 
 
 @dataclass
@@ -259,7 +260,8 @@ def _cos_sin(yaws: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     """Exact ground-truth flow from frame f1 to frame f2 (same scene, same intrinsics).
 
-    Returns flow (H x W x 2 float32, 0 where invalid), valid_occ, valid_noc (bool) and
+    Flow components of 500 px or more (points passing right by the camera) count as
+    undefined. Returns flow (H x W x 2 float32, 0 where invalid), valid_occ, valid_noc and
     obj_map (uint8: index of the moving object, capped at 255; 0 = static or sky)."""
     h, w = k.height, k.width
     pid = f1.hits.pid.ravel()
@@ -298,6 +300,9 @@ def flow_between(f1: Frame, f2: Frame, k: Intrinsics) -> dict[str, np.ndarray]:
     front = cz2 > NEAR
     zs = np.where(front, cz2, 1.0)
     u2, v2 = k.cx + k.fx * cx2 / zs, k.cy + k.fy * cy2 / zs
+    # points that pass right by the camera get arbitrarily large flow; keep what the
+    # KITTI 16-bit encoding can represent (|u|, |v| < 512 px)
+    front &= (np.abs(u2 - u) < MAX_FLOW) & (np.abs(v2 - v) < MAX_FLOW)
     flow = np.zeros((h * w, 2), F32)
     flow[idx, 0] = np.where(front, u2 - u, 0.0)
     flow[idx, 1] = np.where(front, v2 - v, 0.0)
