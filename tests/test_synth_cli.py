@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, SequenceLayout
+from semarflow_core.errors import InputError
 from semarflow_core.flow_io import read_flow
 from semarflow_ros.cli import main
-from training.synth import SYNTH_VAL, render_pair
+from training.synth import SYNTH_VAL, SynthSplit, render_pair, split_pairs
 
 SIZE = "64x208"
 
@@ -105,6 +106,11 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
 def test_split_constants():
     assert SYNTH_VAL.size == (256, 832) and SYNTH_VAL.pairs == 200
     assert list(SYNTH_VAL.seeds)[:2] == [1_000_000, 1_000_001]
+    small = SynthSplit("tiny", 1_000_000, 1, (32, 96))
+    (pair,) = list(split_pairs(small))
+    assert np.array_equal(pair["sem1"], render_pair(1_000_000, (32, 96), noise=False)["sem1"])
+    with pytest.raises(InputError):
+        next(split_pairs("nope"))
 
 
 def test_sequences_layout(tmp_path):

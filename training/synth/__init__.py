@@ -12,6 +12,7 @@ Public API::
     training_pairs(first_seed=0, size, noise=True) -> endless iterator of pairs
     write_benchmark(root, seeds, size), write_sequences(root, seeds, length, size)
     SYNTH_VAL  (200 pairs, seeds 1_000_000..1_000_199, 256 x 832, no noise)
+    split_pairs("synth-val") -> iterator of its pairs, in memory
 
 See docs/synthetic_scenes.md for the scene model and the ground-truth definition.
 """
@@ -27,6 +28,7 @@ from .api import (
     check_training_seeds,
     render_pair,
     render_sequence,
+    split_pairs,
     training_pairs,
 )
 from .camera import CAMERA_HEIGHT, CameraPose, Intrinsics
@@ -37,6 +39,6 @@ __all__ = [
     "CAMERA_HEIGHT", "GENERATOR_VERSION", "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS",
     "SYNTH_VAL", "T0_NS",
     "CameraPose", "Intrinsics", "SynthSplit", "check_training_seeds", "generate_scene",
-    "render_pair", "render_sequence", "staged_output", "training_pairs", "write_benchmark",
-    "write_sequences",
+    "render_pair", "render_sequence", "split_pairs", "staged_output", "training_pairs",
+    "write_benchmark", "write_sequences",
 ]

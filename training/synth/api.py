@@ -41,6 +41,17 @@ SPLITS = {SYNTH_VAL.name: SYNTH_VAL}
 RESERVED_SEEDS = range(1_000_000, 2_000_000)
 
 
+def split_pairs(split: SynthSplit | str = "synth-val") -> Iterator[dict]:
+    """The pairs of a fixed split in order, rendered in memory (as `write_benchmark`
+    writes them: no sensor noise, the split's size)."""
+    if isinstance(split, str):
+        if split not in SPLITS:
+            raise InputError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
+        split = SPLITS[split]
+    for seed in split.seeds:
+        yield render_pair(seed, split.size, noise=False)
+
+
 def check_training_seeds(seeds: range | list[int]) -> None:
     """Raise InputError if any seed is reserved for evaluation (synth-val and beyond)."""
     bad = [s for s in seeds if s in RESERVED_SEEDS]
