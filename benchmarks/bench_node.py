@@ -1,0 +1,156 @@
+"""Flow node overhead: end-to-end latency against the bare FlowEstimator, same machine, same run.
+
+For each input size the script starts `flow_node` (network size 256 x 832, CPU by
+default) on an isolated ROS domain, publishes frame pairs one at a time (each pair waits
+for the previous flow, so nothing queues) and reads three numbers:
+  node latency   from the node's /diagnostics: second message of a pair received ->
+                 `flow` published (decode, sync, inference, flow encoding, publish)
+  node inference the FlowEstimator call inside the node
+  round trip     harness publishes the second message -> harness receives `flow`
+                 (adds DDS transport of the image in and the flow out)
+After each pair it times the bare `FlowEstimator.estimate` on the same frames in this
+process while the node is idle (so both see the same machine load) and reports
+overhead = node latency / bare estimator - 1, and the node's own overhead
+(latency / its inference time - 1), which shared-machine noise affects least.
+
+    python benchmarks/bench_node.py --pairs 10 --sizes 832x256,1242x375
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--pairs", type=int, default=10, help="timed frame pairs per size")
+    p.add_argument("--sizes", default="832x256,1242x375", help="input sizes WxH, comma separated")
+    p.add_argument("--network", default="256x832", help="network input HxW (multiples of 64)")
+    p.add_argument("--checkpoint", default="", help="checkpoint (default: a random-init final)")
+    p.add_argument("--device", default="cpu", help="torch device for node and estimator")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads of node and bare estimator (1: steadiest on a shared CPU)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import numpy as np
+    import torch
+
+    sys.path.insert(0, str(REPO / "tests"))
+    from node_helpers import (
+        Harness,
+        make_checkpoint,
+        make_msg,
+        pick_domain_id,
+        ros_env,
+        stamp_of,
+    )
+
+    from semarflow_core.estimator import FlowEstimator
+    from semarflow_core.image_msg import mono8_to_fields, rgb_to_fields
+
+    torch.set_num_threads(args.threads)
+    torch.set_num_interop_threads(1)
+    net_h, net_w = (int(v) for v in args.network.lower().split("x"))
+    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
+    tmp = Path(tempfile.mkdtemp(prefix="bench_node_"))
+    ckpt = Path(args.checkpoint) if args.checkpoint else make_checkpoint(tmp / "m.pt", "final")
+    est = FlowEstimator(ckpt, args.device, "fp32", (net_h, net_w))
+    worker = ThreadPoolExecutor(1)
+
+    def timed(a, b) -> float:
+        t = time.perf_counter()
+        est.estimate(a[0], b[0], a[1], b[1])
+        return (time.perf_counter() - t) * 1e3
+    results = []
+    for w, h in sizes:
+        rng = np.random.default_rng(0)
+        frames = []
+        for k in range(2):
+            rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+            lab = np.full((h, w), 0, np.uint8)
+            lab[h // 3:2 * h // 3, w // 4 + 8 * k:w // 2 + 8 * k] = 13
+            frames.append((rgb, lab))
+        domain = pick_domain_id()
+        env = dict(ros_env(domain), OMP_NUM_THREADS=str(args.threads))
+        log = open(tmp / f"node_{w}x{h}.log", "w")  # noqa: SIM115 - closed below
+        node = subprocess.Popen(
+            [sys.executable, "-m", "semarflow_ros.flow_node", "--ros-args",
+             "-p", f"checkpoint:={ckpt}", "-p", f"device:={args.device}",
+             "-p", f"input_height:={net_h}", "-p", f"input_width:={net_w}",
+             "-p", "max_frame_gap:=3600.0", "-p", "qos_reliability:=reliable"],
+            cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+        harness = Harness(domain, [""])
+        try:
+            if not harness.wait_connected(["/image", "/semantic"], "/flow", timeout=120):
+                raise SystemExit(f"node did not start; see {tmp}")
+            stamp = 1_000_000_000
+            trips, bare = [], []
+            received = harness.received["/flow"]
+            for k in range(-1, args.pairs + 3):  # frame -1 starts the first pair; 3 warm up
+                rgb, lab = frames[k % 2]
+                stamp += 100_000_000
+                sem_msg = make_msg(mono8_to_fields(lab), stamp)
+                img_msg = make_msg(rgb_to_fields(rgb), stamp)
+                harness.publish("/semantic", sem_msg)
+                t0 = harness.publish("/image", img_msg)
+                if k < 0:
+                    time.sleep(0.5)
+                    continue
+                got = harness.wait(lambda s=stamp, rec=received: next(
+                    (r for r, m in rec if stamp_of(m) == s), None), 120)
+                if got is None:
+                    raise SystemExit(f"no flow for pair {k}; see {tmp}")
+                time.sleep(0.2)  # let flow_color/motion_boundary go out before the next pair
+                # the bare estimator on the same pair while the node is idle (same load)
+                a, b = frames[(k - 1) % 2], frames[k % 2]
+                bare_ms = worker.submit(timed, a, b).result()  # a thread, as in the node
+                if k >= 3:
+                    trips.append((got - t0) * 1e3)
+                    bare.append(bare_ms)
+            st = harness.status("", after=time.monotonic(), timeout=5)[2]
+        finally:
+            harness.close()
+            node.terminate()
+            node.wait(30)
+            log.close()
+        bare_ms = statistics.median(bare)
+        lat_ms = float(st["latency_mean_ms"])  # mean over the last 100 outputs (incl. warm-up)
+        res = {
+            "input": f"{w}x{h}", "network": f"{net_h}x{net_w}", "device": args.device,
+            "threads": args.threads, "pairs": args.pairs,
+            "bare_estimator_ms": round(bare_ms, 1),
+            "node_latency_ms": round(lat_ms, 1),
+            "node_inference_ms": float(st["inference_mean_ms"]),
+            "round_trip_ms": round(statistics.median(trips), 1),
+            "overhead_pct": round(100.0 * (lat_ms / bare_ms - 1.0), 1),
+            "overhead_vs_node_inference_pct": round(
+                100.0 * (lat_ms / float(st["inference_mean_ms"]) - 1.0), 1),
+        }
+        results.append(res)
+        if not args.json:
+            print(f"{res['input']:>9} -> net {res['network']}: bare estimator "
+                  f"{res['bare_estimator_ms']:.1f} ms | node latency {res['node_latency_ms']:.1f}"
+                  f" ms (inference inside {res['node_inference_ms']:.1f} ms) | round trip "
+                  f"{res['round_trip_ms']:.1f} ms | overhead {res['overhead_pct']:+.1f} %")
+    if args.json:
+        print(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
