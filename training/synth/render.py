@@ -61,12 +61,11 @@ def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarra
         return out
     order = np.argsort(py, kind="stable")
     ys = py[order]
-    shift = sun[:2] / sun[2]
-    for i in casters:
-        c, s = table.cos[i], table.sin[i]
-        hx, hy, hz = table.half[i]
-        cx, cy, cz = table.center[i]
-        rad = abs(c) * hx + abs(s) * hy if table.shape[i] == sc.BOX else max(hx, hy)
+    sx, sy, sz = (float(c) for c in sun)
+    shift = (sx / sz, sy / sz)
+    for i in casters.tolist():
+        shape, c, s, cx, cy, cz, hx, hy, hz = table.rows[i]
+        rad = abs(c) * hx + abs(s) * hy if shape == sc.BOX else max(hx, hy)
         top = cz + hz
         # the shadow lies between the footprint and the footprint shifted away from the sun
         ylo = min(cy - rad, cy - rad - shift[1] * top)
@@ -82,8 +81,8 @@ def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarra
             continue
         ox, oy, oz = px[cand] - cx, py[cand] - cy, pz[cand] - cz
         lx, ly = c * ox + s * oy, -s * ox + c * oy
-        dlx, dly, dlz = c * sun[0] + s * sun[1], -s * sun[0] + c * sun[1], sun[2]
-        if table.shape[i] == sc.ELLIPSOID:
+        dlx, dly, dlz = c * sx + s * sy, -s * sx + c * sy, sz
+        if shape == sc.ELLIPSOID:
             ax, ay, az = dlx / hx, dly / hy, dlz / hz
             qx, qy, qz = lx / hx, ly / hy, oz / hz
             qa = ax * ax + ay * ay + az * az
@@ -92,8 +91,8 @@ def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarra
             hit = (qb * qb - qa * qc >= 0) & (qb < 0)
         else:
             with np.errstate(divide="ignore", invalid="ignore"):
-                tn = np.zeros(cand.shape, np.float64)
-                tf = np.full(cand.shape, np.inf)
+                tn = np.zeros(cand.shape, F32)
+                tf = np.full(cand.shape, np.inf, F32)
                 for o_, d_, h_ in ((lx, dlx, hx), (ly, dly, hy), (oz, dlz, hz)):
                     if abs(d_) < 1e-12:
                         inside = np.abs(o_) <= h_
@@ -174,12 +173,12 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     recv = np.flatnonzero((diffuse > 0) & ((mat == sc.M_GROUND) | (
         (mat == sc.M_SIDEWALK) & (face == 4))))
     if recv.size:
-        shadow = _shadowed(table, wx[recv].astype(np.float64), wy[recv].astype(np.float64),
-                           wz[recv].astype(np.float64) + 1e-3, sun)
+        shadow = _shadowed(table, wx[recv], wy[recv], wz[recv] + F32(1e-3), sun)
         diffuse[recv[shadow]] = 0.0
     amb = F32(scene.ambient)
     light = amb * (F32(0.8) + F32(0.2) * nwz) + (F32(1.0) - amb) * F32(1.2) * diffuse
-    rgb[hi] = alb * light[:, None]
+    alb *= light[:, None]
+    rgb[hi] = alb
     sem[hi] = hsem
     return rgb, sem
 
