@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from semarflow_core import labels as L
+from semarflow_core.errors import InputError
 
 from . import scene as sc
 from .scene import BOX, ELLIPSOID, Motion, Prim, SceneObject
@@ -124,8 +125,10 @@ def tree(rng: np.random.Generator, x: float, y: float) -> list[Prim]:
 
 
 def generate_scene(seed: int) -> sc.Scene:
-    """The street scene of `seed` (deterministic)."""
-    rng = np.random.Generator(np.random.PCG64(seed))
+    """The street scene of `seed` (a non-negative integer; deterministic)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"scene seed must be a non-negative integer, got {seed!r}")
+    rng = np.random.Generator(np.random.PCG64(int(seed)))
     static: list[Prim] = []
     objects: list[SceneObject] = []
 
@@ -287,7 +290,7 @@ def generate_scene(seed: int) -> sc.Scene:
                 th = rng.uniform(2.6, 3.4)
                 static.append(Prim(BOX, (tx_, ty, th / 2), (0.07, 0.07, th / 2), sc.M_POLE,
                                    L.POLE, (0.25, 0.27, 0.25), tex_seed=_seed(rng)))
-                static.append(Prim(BOX, (tx_, ty - 0.16 * math.sin(face_yaw) * -1, th + 0.45),
+                static.append(Prim(BOX, (tx_, ty + 0.16 * math.sin(face_yaw), th + 0.45),
                                    (0.09, 0.16, 0.45), sc.M_TLIGHT, L.TRAFFIC_LIGHT,
                                    (0.1, 0.1, 0.1), yaw=face_yaw, tex_seed=_seed(rng),
                                    params=(float(rng.integers(3)), 0, 0, 0)))
