@@ -10,6 +10,8 @@ size nothing is resized, so the result is exactly the network's output 0.
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +23,7 @@ import torch.nn.functional as F
 from semarflow_core import labels as labels_mod
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
 from semarflow_core.errors import CheckpointError, InputError
+from semarflow_core.fileutil import atomic_write
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
 from semarflow_core.model.fusion import fuse_conv_leaky_relu
 
@@ -28,6 +31,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_sy
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16", "fp16")
 LABEL_FORMATS = ("trainid", "labelid")
+ENGINES = ("torch", "onnxruntime")
 
 
 @dataclass
@@ -87,19 +91,66 @@ def prepare_for_inference(model: SemARFlow, device: str, precision: str,
     return model
 
 
+def onnx_cache_dir() -> Path:
+    """Where exported ONNX models are cached: $SEMARFLOW_CACHE or ~/.cache/semarflow."""
+    env = os.environ.get("SEMARFLOW_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "semarflow"
+
+
+def onnx_cache_path(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
+    """Cache file of the ONNX export of `ckpt` at network `size` (keyed by a weight hash)."""
+    digest = hashlib.sha256(repr((ckpt.config.to_dict(), tuple(size))).encode())
+    for name in sorted(ckpt.state_dict):
+        digest.update(name.encode())
+        digest.update(ckpt.state_dict[name].detach().float().cpu().numpy().tobytes())
+    return onnx_cache_dir() / (f"semarflow-{ckpt.config.name}-{size[0]}x{size[1]}-"
+                               f"{digest.hexdigest()[:16]}.onnx")
+
+
+def _onnx_session(ckpt: Checkpoint, size: tuple[int, int], threads: int | None):
+    """ONNX Runtime session for `ckpt` at `size`, exporting once into the cache."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise InputError("engine onnxruntime needs the onnxruntime package "
+                         "(pip install semarflow_ros[onnx])") from None
+    from semarflow_core.model.export import export_onnx
+
+    path = onnx_cache_path(ckpt, size)
+    if not path.exists():
+        with atomic_write(path) as tmp:
+            export_onnx(ckpt.build_model(), tmp, size)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads or torch.get_num_threads()
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:
+        path.unlink(missing_ok=True)
+        raise CheckpointError(f"cached ONNX model {path} was unreadable and has been "
+                              f"removed; retry ({type(exc).__name__})") from None
+
+
 class FlowEstimator:
     """Load a checkpoint once; estimate flow for frame pairs of any size.
 
     checkpoint: path, a loaded `Checkpoint`, or None for DEFAULT_CHECKPOINT.
     device: auto | cpu | cuda; precision: fp32 | bf16 | fp16 (fp16 on CUDA only);
     input_size: network (height, width), multiples of 64; label_format: trainid | labelid.
+    engine: torch, or onnxruntime (CPU, fp32; the model is exported once to ONNX and
+    cached, see `onnx_cache_dir`).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
                  precision: str = "fp32", input_size: tuple[int, int] = (256, 832),
-                 label_format: str = "trainid") -> None:
-        self.device = resolve_device(device)
+                 label_format: str = "trainid", engine: str = "torch") -> None:
+        if engine not in ENGINES:
+            raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        self.engine = engine
+        self.device = resolve_device("cpu" if engine == "onnxruntime" and device == "auto"
+                                     else device)
         self.precision = check_precision(precision, self.device)
+        if engine == "onnxruntime" and (self.device != "cpu" or self.precision != "fp32"):
+            raise InputError("engine onnxruntime runs on the CPU in fp32 only")
         self.input_size = check_input_size(input_size)
         if label_format not in LABEL_FORMATS:
             raise InputError(f"label_format must be trainid or labelid, got {label_format!r}")
@@ -115,8 +166,12 @@ class FlowEstimator:
         self.checkpoint = ckpt
         self.config = ckpt.config
         self.dtype = DTYPES[self.precision]
-        self.model: SemARFlow = prepare_for_inference(ckpt.build_model(), self.device,
-                                                      self.precision)
+        self.model: SemARFlow | None = None
+        self.session = None
+        if engine == "torch":
+            self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision)
+        else:
+            self.session = _onnx_session(ckpt, self.input_size, None)
 
     @property
     def uses_semantics(self) -> bool:
@@ -151,19 +206,25 @@ class FlowEstimator:
             raise InputError(f"{name}: {exc}") from None
 
     # ------------------------------------------------------------------ pipeline
-    def _image_tensor(self, img: np.ndarray) -> torch.Tensor:
+    def _resize_image(self, img: np.ndarray) -> np.ndarray:
         h, w = self.input_size
         if img.shape[:2] != (h, w):
             img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
-        t = torch.from_numpy(np.ascontiguousarray(img)).to(self.device)
+        return np.ascontiguousarray(img)
+
+    def _resize_labels(self, lab: np.ndarray) -> np.ndarray:
+        h, w = self.input_size
+        if lab.shape != (h, w):
+            lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+        return np.ascontiguousarray(lab)
+
+    def _image_tensor(self, img: np.ndarray) -> torch.Tensor:
+        t = torch.from_numpy(img).to(self.device)
         t = t.permute(2, 0, 1).unsqueeze(0).float().div_(255.0).to(self.dtype)
         return t.contiguous(memory_format=torch.channels_last)
 
     def _label_tensor(self, lab: np.ndarray) -> torch.Tensor:
-        h, w = self.input_size
-        if lab.shape != (h, w):
-            lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
-        sem = one_hot_labels(torch.from_numpy(np.ascontiguousarray(lab)).to(self.device)[None])
+        sem = one_hot_labels(torch.from_numpy(lab).to(self.device)[None])
         return sem.to(self.dtype).contiguous(memory_format=torch.channels_last)
 
     def _to_input_pixels(self, flow: torch.Tensor, shape: tuple[int, int]) -> np.ndarray:
@@ -177,6 +238,26 @@ class FlowEstimator:
             flow = flow * scale
         return flow[0].permute(1, 2, 0).contiguous().cpu().numpy()
 
+    def _run_torch(self, imgs, labs, backward):
+        img1, img2 = (self._image_tensor(i) for i in imgs)
+        sem1, sem2 = (self._label_tensor(lab) for lab in labs) if labs else (None, None)
+        out = self.model(img1, img2, sem1, sem2, with_backward=backward, finest_only=True)
+        return out["flows_fw"][0], out["flows_bw"][0] if backward else None
+
+    def _run_onnx(self, imgs, labs, backward):
+        x1, x2 = (np.ascontiguousarray(i.transpose(2, 0, 1)[None], np.float32) / 255.0
+                  for i in imgs)
+        feeds = {"image1": x1, "image2": x2}
+        if labs:
+            feeds["labels1"], feeds["labels2"] = (lab[None].astype(np.int64) for lab in labs)
+        fw = torch.from_numpy(self.session.run(["flow"], feeds)[0])
+        if not backward:
+            return fw, None
+        swapped = {"image1": x2, "image2": x1}
+        if labs:
+            swapped["labels1"], swapped["labels2"] = feeds["labels2"], feeds["labels1"]
+        return fw, torch.from_numpy(self.session.run(["flow"], swapped)[0])
+
     def estimate(self, image1: np.ndarray, image2: np.ndarray, labels1: np.ndarray | None = None,
                  labels2: np.ndarray | None = None, backward: bool = False) -> FlowResult:
         """Flow image1 -> image2 (and image2 -> image1 if `backward`), see class docstring."""
@@ -185,17 +266,17 @@ class FlowEstimator:
         if image1.shape != image2.shape:
             raise InputError(f"image1 and image2 differ in size: {image1.shape} vs {image2.shape}")
         shape = image1.shape[:2]
-        if self.uses_semantics and (labels1 is None or labels2 is None):
-            raise InputError(f"the {self.config.name} model needs labels1 and labels2 "
-                             "(semantic maps)")
+        labs = None
+        if self.uses_semantics:
+            if labels1 is None or labels2 is None:
+                raise InputError(f"the {self.config.name} model needs labels1 and labels2 "
+                                 "(semantic maps)")
+            labs = (self._resize_labels(self._check_labels(labels1, shape, "labels1")),
+                    self._resize_labels(self._check_labels(labels2, shape, "labels2")))
+        imgs = (self._resize_image(image1), self._resize_image(image2))
         with torch.inference_mode():
-            img1, img2 = self._image_tensor(image1), self._image_tensor(image2)
-            sem1 = sem2 = None
-            if self.uses_semantics:
-                lab1 = self._check_labels(labels1, shape, "labels1")
-                lab2 = self._check_labels(labels2, shape, "labels2")
-                sem1, sem2 = self._label_tensor(lab1), self._label_tensor(lab2)
-            out = self.model(img1, img2, sem1, sem2, with_backward=backward, finest_only=True)
-            fw = self._to_input_pixels(out["flows_fw"][0], shape)
-            bw = self._to_input_pixels(out["flows_bw"][0], shape) if backward else None
+            run = self._run_torch if self.engine == "torch" else self._run_onnx
+            fw, bw = run(imgs, labs, backward)
+            fw = self._to_input_pixels(fw, shape)
+            bw = self._to_input_pixels(bw, shape) if backward else None
         return FlowResult(fw, bw)

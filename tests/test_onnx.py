@@ -2,25 +2,38 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import onnx
 import onnxruntime as ort
+import pytest
 import torch
 
 from semarflow_core.checkpoint import save_checkpoint
+from semarflow_core.errors import CheckpointError
 from semarflow_core.model import ModelConfig, build_model, one_hot_labels
 from semarflow_ros.cli import main
 
 
-def test_export_onnx_cli_matches_pytorch(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """One export through the CLI (exporting costs ~10 s of CPU): (model, ckpt path, onnx)."""
+    tmp = tmp_path_factory.mktemp("onnx")
     torch.manual_seed(0)
     cfg = ModelConfig.final()
     model = build_model(cfg).eval()
-    save_checkpoint(tmp_path / "m.pt", cfg, model.state_dict(), {})
-    out = tmp_path / "m.onnx"
-    assert main(["export-onnx", str(out), "--checkpoint", str(tmp_path / "m.pt"),
+    save_checkpoint(tmp / "m.pt", cfg, model.state_dict(), {})
+    out = tmp / "m.onnx"
+    assert main(["export-onnx", str(out), "--checkpoint", str(tmp / "m.pt"),
                  "--size", "64x128"]) == 0
-    assert "max diff" in capsys.readouterr().out
+    return model, tmp / "m.pt", out
+
+
+def test_export_onnx_cli_matches_pytorch(exported):
+    model, _, out = exported
+    # one self-contained file (no external-data side file, no temp left behind)
+    assert sorted(p.name for p in out.parent.iterdir()) == ["m.onnx", "m.pt"]
     onnx.checker.check_model(str(out))
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     assert [i.name for i in sess.get_inputs()] == ["image1", "image2", "labels1", "labels2"]
@@ -46,3 +59,34 @@ def test_export_onnx_bad_args(tmp_path, capsys):
     assert main(["export-onnx", str(tmp_path / "m.onnx"), "--checkpoint",
                  str(tmp_path / "none.pt")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_estimator_onnxruntime_engine_matches_torch(exported, tmp_path, monkeypatch):
+    from semarflow_core.checkpoint import load_checkpoint
+    from semarflow_core.errors import InputError
+    from semarflow_core.estimator import FlowEstimator, onnx_cache_path
+
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "cache"))
+    ckpt = load_checkpoint(exported[1])
+    # seed the cache with the CLI's export of the same weights (saves a second export)
+    cache_file = onnx_cache_path(ckpt, (64, 128))
+    cache_file.parent.mkdir(parents=True)
+    shutil.copy(exported[2], cache_file)
+    rng = np.random.default_rng(0)
+    img1 = rng.integers(0, 256, (70, 150, 3), dtype=np.uint8)
+    img2 = np.roll(img1, 3, axis=1)
+    lab = rng.integers(0, 19, (70, 150)).astype(np.uint8)
+    ref = FlowEstimator(ckpt, device="cpu", input_size=(64, 128)).estimate(
+        img1, img2, lab, lab, backward=True)
+    est = FlowEstimator(ckpt, device="cpu", input_size=(64, 128), engine="onnxruntime")
+    res = est.estimate(img1, img2, lab, lab, backward=True)
+    assert np.abs(res.forward - ref.forward).max() < 0.01
+    assert np.abs(res.backward - ref.backward).max() < 0.01
+    assert list((tmp_path / "cache").iterdir()) == [cache_file]  # used, not re-exported
+    # a corrupt cache entry is removed with a clear error (the next run re-exports)
+    cache_file.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="unreadable"):
+        FlowEstimator(ckpt, device="cpu", input_size=(64, 128), engine="onnxruntime")
+    assert not cache_file.exists()
+    with pytest.raises(InputError, match="fp32 only"):
+        FlowEstimator(ckpt, device="cpu", precision="bf16", engine="onnxruntime")

@@ -60,8 +60,10 @@ def export_onnx(model: SemARFlow, path: str | Path, size: tuple[int, int],
         with torch.no_grad(), warnings.catch_warnings(), \
                 contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            torch.onnx.export(wrapper, args, str(path), input_names=names,
-                              output_names=["flow"], opset_version=OPSET, dynamo=True)
+            program = torch.onnx.export(wrapper, args, input_names=names,
+                                        output_names=["flow"], opset_version=OPSET,
+                                        dynamo=True)
+            program.save(str(path), external_data=False)  # one self-contained file
     finally:
         onnx_logger.setLevel(level)
     return path

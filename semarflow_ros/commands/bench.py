@@ -1,9 +1,9 @@
 """Measure inference latency, frames per second and peak memory.
 
 Times `FlowEstimator.estimate` (uint8 frames in, flow in input pixels out: the path
-the node uses) after warm-up, or with `--engine onnxruntime` an exported ONNX model run
-by ONNX Runtime. Without `--checkpoint` a randomly initialised model of `--variant` is
-timed (speed does not depend on the weights).
+the node uses) after warm-up, with PyTorch or (`--engine onnxruntime`) the exported
+ONNX model run by ONNX Runtime (exported once and cached). Without `--checkpoint` a
+randomly initialised model of `--variant` is timed (speed does not depend on weights).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import argparse
 import json
 import resource
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
@@ -80,17 +79,12 @@ def run(args: argparse.Namespace) -> int:
     lab1 = rng.integers(0, 19, frame).astype(np.uint8)
     lab2 = np.roll(lab1, 4, axis=1)
 
-    if args.engine == "torch":
-        est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
-                            input_size=args.size)
-        device = est.device
+    est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
+                        input_size=args.size, engine=args.engine)
+    device = est.device
 
-        def step() -> None:
-            est.estimate(img1, img2, lab1, lab2, backward=args.backward)
-    else:
-        if args.precision != "fp32" or args.backward:
-            raise InputError("--engine onnxruntime supports fp32 forward flow only")
-        step, device = _onnx_step(ckpt, args.size, args.threads, img1, img2, lab1, lab2)
+    def step() -> None:
+        est.estimate(img1, img2, lab1, lab2, backward=args.backward)
 
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
@@ -128,40 +122,3 @@ def run(args: argparse.Namespace) -> int:
               + (f", peak CUDA {result['peak_cuda_mb']:.0f} MB" if "peak_cuda_mb" in result
                  else ""))
     return 0
-
-
-def _onnx_step(ckpt, size, threads, img1, img2, lab1, lab2):
-    """Export to a temporary ONNX file and return a step running it with ONNX Runtime."""
-    import cv2
-    import numpy as np
-    import onnxruntime as ort
-
-    from semarflow_core.model.export import export_onnx
-
-    h, w = size
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "model.onnx"
-        export_onnx(ckpt.build_model(), path, size)
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = threads
-        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    names = {i.name for i in sess.get_inputs()}
-
-    def prep_img(img):
-        if img.shape[:2] != (h, w):
-            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
-        return np.ascontiguousarray(img.transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
-
-    def prep_lab(lab):
-        if lab.shape != (h, w):
-            lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
-        return lab[None].astype(np.int64)
-
-    def step() -> None:
-        feeds = {"image1": prep_img(img1), "image2": prep_img(img2)}
-        if "labels1" in names:
-            feeds.update(labels1=prep_lab(lab1), labels2=prep_lab(lab2))
-        sess.run(["flow"], feeds)
-
-    return step, "cpu"

@@ -39,6 +39,8 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fp16 needs CUDA; bf16 is fast on CPUs with AMX (default fp32)")
     parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
                         help="network input size, multiples of 64 (default 256x832)")
+    parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"],
+                        help="onnxruntime: CPU fp32 via a cached ONNX export (default torch)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     from semarflow_core.flow_io import write_flow
 
     est = FlowEstimator(args.checkpoint, device=args.device, precision=args.precision,
-                        input_size=args.size, label_format=args.label_format)
+                        input_size=args.size, label_format=args.label_format,
+                        engine=args.engine)
     if est.uses_semantics and lab1 is None:
         raise InputError(f"the {est.config.name} model needs semantic maps: "
                          "semarflow infer IMG1 IMG2 SEM1 SEM2 --out FLOW")
