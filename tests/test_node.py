@@ -460,6 +460,28 @@ def test_set_parameters_rejects_invalid_values_and_applies_valid_ones(env):
     assert env["front"].poll() is None
 
 
+def test_labelid_semantic_format(env):
+    from semarflow_core.labels import LABELID_TO_TRAINID
+
+    h, clock, est = env["harness"], env["clock"], env["est_sem"]
+    to_labelid = np.full(256, 255, np.uint8)
+    for label_id in range(33, -1, -1):  # the smallest labelId of each trainId
+        if LABELID_TO_TRAINID[label_id] != 255:
+            to_labelid[LABELID_TO_TRAINID[label_id]] = label_id
+    (a, la), (b, lb) = scene(0), scene(1)
+    assert _set(h, semantic_format="labelid") == [True]
+    try:
+        t0, t1 = clock.next(10.0), clock.next(0.1)
+        send(h, a, to_labelid[la], t0)
+        send(h, b, to_labelid[lb], t1)
+        msg = h.output("/front/flow", t1)
+        assert msg is not None
+        ref = est.estimate(a, b, la, lb, backward=True).forward
+        np.testing.assert_allclose(flow_of(msg), ref, atol=1e-4, rtol=1e-4)
+    finally:
+        assert _set(h, semantic_format="trainid") == [True]
+
+
 def test_invalid_parameters_at_start_exit_nonzero_with_a_clear_message(env):
     for arg, text in BAD_STARTS.items():
         proc = env["bad"][arg]
