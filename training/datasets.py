@@ -167,6 +167,7 @@ def kitti_raw(spec: dict[str, Any], size, semantics: str) -> PairDataset:
     if not list_file.is_file():
         raise DatasetError(f"{list_file}: missing (KITTI raw list file expected)")
     sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
+    suffix = spec.get("image_suffix")
     pairs = []
     for n, line in enumerate(list_file.read_text().splitlines(), 1):
         parts = line.split()
@@ -177,6 +178,8 @@ def kitti_raw(spec: dict[str, Any], size, semantics: str) -> PairDataset:
                                f"(4 = two pairs), got {len(parts)}")
         for a, b in zip(parts[0::2], parts[1::2]):
             pa, pb = root / a, root / b
+            if suffix:  # e.g. ".jpg" for a raw set converted to JPEG, list still says .png
+                pa, pb = pa.with_suffix(suffix), pb.with_suffix(suffix)
             pairs.append((pa, pb, _sem_path(pa, root, sem_root), _sem_path(pb, root, sem_root)))
     return PairDataset(pairs, size, spec.get("label_format", "labelid"),
                        semantics=semantics, name=f"kitti_raw {list_file}")

@@ -155,7 +155,7 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         if resume:
             self._load_state()
-        elif self.is_main:
+        if self.is_main:  # on resume too: --set overrides given then are kept for the next
             self.run_dir.mkdir(parents=True, exist_ok=True)
             save_config(cfg, self.run_dir / "config.yaml")
         self.writer = None
