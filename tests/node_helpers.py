@@ -53,11 +53,14 @@ def make_checkpoint(path: Path, variant: str = "final") -> Path:
     return path
 
 
-def start_node(domain_id: int, log: Path, ros_args: list[str]) -> subprocess.Popen:
-    """Start `flow_node --ros-args ...` as a subprocess; stdout+stderr go to `log`."""
+def start_node(domain_id: int, log: Path, ros_args: list[str],
+               via_cli: bool = False) -> subprocess.Popen:
+    """Start `flow_node --ros-args ...` (or `semarflow node --ros-args ...`) as a subprocess;
+    stdout+stderr go to `log`."""
     fh = open(log, "w")  # noqa: SIM115 - closed by the caller via the process
-    return subprocess.Popen([sys.executable, "-m", "semarflow_ros.flow_node", "--ros-args",
-                             *ros_args], stdout=fh, stderr=subprocess.STDOUT, cwd=REPO,
+    prog = ["semarflow_ros.cli", "node"] if via_cli else ["semarflow_ros.flow_node"]
+    return subprocess.Popen([sys.executable, "-m", *prog, "--ros-args", *ros_args],
+                            stdout=fh, stderr=subprocess.STDOUT, cwd=REPO,
                             env=ros_env(domain_id))
 
 
