@@ -8,6 +8,7 @@ normalised by the largest magnitude in the image or by a given `max_flow`.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from semarflow_core.errors import InputError
@@ -29,6 +30,7 @@ def make_colorwheel() -> np.ndarray:
 
 
 _COLORWHEEL = make_colorwheel()
+_WHEEL32 = (_COLORWHEEL / 255.0).astype(np.float32)
 
 
 def _check_flow(flow: np.ndarray) -> np.ndarray:
@@ -42,29 +44,39 @@ def flow_to_color(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray
     """Render flow (H x W x 2, pixels) as an H x W x 3 uint8 RGB image.
 
     Magnitudes are divided by `max_flow` (default: the largest finite magnitude);
-    pixels beyond it are drawn darker, non-finite pixels black.
+    pixels beyond it are drawn darker, non-finite pixels black. Computed in float32
+    with OpenCV's polar transform: this runs on every published frame of the node.
     """
     arr = _check_flow(flow)
-    u, v = arr[..., 0].astype(np.float64), arr[..., 1].astype(np.float64)
+    u = np.ascontiguousarray(arr[..., 0])
+    v = np.ascontiguousarray(arr[..., 1])
     finite = np.isfinite(u) & np.isfinite(v)
-    u = np.where(finite, u, 0.0)
-    v = np.where(finite, v, 0.0)
-    rad = np.sqrt(u * u + v * v)
+    all_finite = bool(finite.all())
+    if not all_finite:
+        u = np.where(finite, u, np.float32(0))
+        v = np.where(finite, v, np.float32(0))
+    rad, angle = cv2.cartToPolar(u, v)  # angle of (u, v) in [0, 2 pi)
     if max_flow is None:
         max_flow = float(rad.max()) if rad.size else 0.0
-    scale = max(float(max_flow), 1e-9)
-    rad_n = rad / scale
+    rad *= np.float32(1.0 / max(float(max_flow), 1e-9))
     ncols = _COLORWHEEL.shape[0]
-    angle = np.arctan2(-v, -u) / np.pi  # in [-1, 1]
-    fk = (angle + 1.0) / 2.0 * (ncols - 1)
-    k0 = np.floor(fk).astype(np.int64)
-    k1 = (k0 + 1) % ncols
-    f = (fk - k0)[..., None]
-    col = ((1 - f) * _COLORWHEEL[k0] + f * _COLORWHEEL[k1]) / 255.0
-    inside = (rad_n <= 1.0)[..., None]
-    col = np.where(inside, 1 - rad_n[..., None] * (1 - col), col * 0.75)
-    out = np.floor(255.0 * np.clip(col, 0.0, 1.0)).astype(np.uint8)
-    out[~finite] = 0
+    # Middlebury: fk = (atan2(-v, -u) / pi + 1) / 2 * (ncols - 1) = angle / (2 pi) * (ncols - 1)
+    fk = angle * np.float32((ncols - 1) / (2 * np.pi))
+    k0 = fk.astype(np.int32)  # fk >= 0, so truncation is floor
+    f = fk - k0
+    k1 = k0 + 1
+    k1[k1 >= ncols] = 0
+    k0[k0 >= ncols] = 0
+    inside = rad <= 1.0
+    out = np.empty((*u.shape, 3), dtype=np.uint8)
+    for ch in range(3):
+        wheel = _WHEEL32[:, ch]
+        col = wheel[k0] * (1 - f) + wheel[k1] * f
+        col = np.where(inside, 1 - rad * (1 - col), col * np.float32(0.75))
+        np.clip(col, 0.0, 1.0, out=col)
+        out[..., ch] = (col * np.float32(255.0)).astype(np.uint8)
+    if not all_finite:
+        out[~finite] = 0
     return out
 
 
