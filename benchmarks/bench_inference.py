@@ -3,7 +3,8 @@ released implementation's way of running (eager fp32, NCHW, pure-PyTorch correla
 looping over the 81 displacements, all five outputs upsampled).
 
 Every configuration is timed in the same process, interleaved round by round so that
-background load hits all of them alike; ratios are of median latencies.
+background load hits all of them alike; ratios are given for median and minimum wall
+time (the minimum is the most robust on a shared machine) and median CPU time.
 
     nice -n 10 .venv/bin/python benchmarks/bench_inference.py --size 256x832 --threads 2
 """
@@ -98,21 +99,28 @@ def main(argv=None) -> int:
     if "onnxruntime" in wanted:
         steps["onnxruntime"] = _ort_runner(model, nchw, h, w, args.threads)
     times = {k: [] for k in wanted if k in steps}
+    cpu = {k: [] for k in times}
     outputs = {k: steps[k]() for k in times}  # warm-up (and outputs for accuracy)
     for k in times:
         steps[k]()
     for _ in range(args.rounds):
         for k in times:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             steps[k]()
             times[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
     first = next(iter(times))
     ref, base = outputs[first], statistics.median(times[first])
+    base_cpu = statistics.median(cpu[first])
     rows = {}
     for k, ts in times.items():
-        med = statistics.median(ts)
+        med, med_cpu = statistics.median(ts), statistics.median(cpu[k])
         epe = (outputs[k].float() - ref.float()).norm(dim=1).mean().item()
-        rows[k] = {"median_ms": med * 1e3, "speedup": base / med, "epe_vs_first": epe}
+        # CPU time (all threads) is the fairer measure on a shared, contended machine
+        rows[k] = {"median_ms": med * 1e3, "speedup": base / med,
+                   "cpu_ms": med_cpu * 1e3, "cpu_speedup": base_cpu / med_cpu,
+                   "min_ms": min(ts) * 1e3, "min_speedup": min(times[first]) / min(ts),
+                   "epe_vs_first": epe}
     mag = ref.float().norm(dim=1).mean().item()
     if args.json:
         print(json.dumps({"size": args.size, "threads": args.threads, "steps": rows,
@@ -121,7 +129,9 @@ def main(argv=None) -> int:
         print(f"size {args.size}, {args.threads} threads, {args.rounds} rounds, "
               f"variant {args.variant}, mean |flow| of {first}: {mag:.2f} px")
         for k, r in rows.items():
-            print(f"  {k:<12} {r['median_ms']:8.1f} ms  x{r['speedup']:.2f}  "
+            print(f"  {k:<12} median {r['median_ms']:7.1f} ms x{r['speedup']:5.2f}  "
+                  f"min {r['min_ms']:7.1f} ms x{r['min_speedup']:5.2f}  "
+                  f"cpu {r['cpu_ms']:7.1f} ms x{r['cpu_speedup']:5.2f}  "
                   f"EPE vs {first}: {r['epe_vs_first']:.4f} px")
     return 0
 

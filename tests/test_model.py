@@ -260,3 +260,27 @@ def test_bad_inputs_raise_input_error():
     baseline = build_model(ModelConfig.baseline()).eval()
     with torch.no_grad():
         assert baseline(img, img)["flows_fw"][0].shape == (1, 2, H, W)
+
+
+def test_inference_fusion_keeps_keys_and_outputs():
+    from semarflow_core.model.fusion import fuse_conv_leaky_relu, fused_op_available
+
+    model = build_model(ModelConfig.final()).eval()
+    fused = build_model(ModelConfig.final()).eval()
+    fused.load_state_dict(model.state_dict())
+    assert fused_op_available()  # oneDNN is part of the pinned CPU wheel
+    n_convs = sum(isinstance(m, torch.nn.Conv2d) for m in model.modules())
+    assert fuse_conv_leaky_relu(fused) == n_convs == 38  # every conv of the final variant
+    assert list(fused.state_dict()) == list(model.state_dict())
+    img1, img2, s1, s2 = _inputs(3)
+    fused = fused.to(memory_format=torch.channels_last)
+    cl = [t.contiguous(memory_format=torch.channels_last) for t in (img1, img2, s1, s2)]
+    with torch.inference_mode():
+        a = model(img1, img2, s1, s2)["flows_fw"]
+        b = fused(*cl)["flows_fw"]
+    for x, y in zip(a, b):
+        assert torch.allclose(x, y, atol=1e-4)
+    # with gradients the fused blocks fall back to the differentiable path
+    out = fused(img1, img2, s1, s2)["flows_fw"][0]
+    out.abs().mean().backward()
+    assert getattr(fused.flow_estimators.conv1, "0").weight.grad is not None
