@@ -75,17 +75,22 @@ DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
 
 
 def prepare_for_inference(model: SemARFlow, device: str, precision: str,
-                          fuse: bool = True) -> SemARFlow:
+                          fuse: bool = True, compile: bool = False) -> SemARFlow:
     """Eval mode, no grads, weights in the compute dtype, channels-last memory, and on the
     CPU conv + LeakyReLU fused into one oneDNN call (see `model.fusion`).
 
     bf16 / fp16 store weights and activations in that dtype (no per-call weight casts as
     with autocast); flow accumulation, warping and the output upsampling stay in fp32.
+    compile: wrap in `torch.compile` (inductor, weights frozen on the CPU) instead of the
+    eager fusion; the first call then compiles (minutes on a small CPU).
     """
     model = model.eval().to(device=device, dtype=DTYPES[precision])
     model = model.to(memory_format=torch.channels_last)
     for p in model.parameters():
         p.requires_grad_(False)
+    if compile:
+        options = {"freezing": True} if device == "cpu" else {}
+        return torch.compile(model, dynamic=False, options=options)
     if fuse and device == "cpu":
         fuse_conv_leaky_relu(model)
     return model
@@ -137,14 +142,18 @@ class FlowEstimator:
     device: auto | cpu | cuda; precision: fp32 | bf16 | fp16 (fp16 on CUDA only);
     input_size: network (height, width), multiples of 64; label_format: trainid | labelid.
     engine: torch, or onnxruntime (CPU, fp32; the model is exported once to ONNX and
-    cached, see `onnx_cache_dir`).
+    cached, see `onnx_cache_dir`). compile: torch engine through `torch.compile` (the
+    first `estimate` call compiles; worth it for long-running nodes).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
                  precision: str = "fp32", input_size: tuple[int, int] = (256, 832),
-                 label_format: str = "trainid", engine: str = "torch") -> None:
+                 label_format: str = "trainid", engine: str = "torch",
+                 compile: bool = False) -> None:
         if engine not in ENGINES:
             raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        if compile and engine != "torch":
+            raise InputError("compile applies to the torch engine only")
         self.engine = engine
         self.device = resolve_device("cpu" if engine == "onnxruntime" and device == "auto"
                                      else device)
@@ -169,7 +178,8 @@ class FlowEstimator:
         self.model: SemARFlow | None = None
         self.session = None
         if engine == "torch":
-            self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision)
+            self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision,
+                                               compile=compile)
         else:
             self.session = _onnx_session(ckpt, self.input_size, None)
 

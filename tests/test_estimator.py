@@ -172,3 +172,12 @@ def test_model_without_semantics_ignores_labels(tmp_path):
     img1, img2, _, _ = _frames(80, 100)
     assert not est.uses_semantics
     assert est.estimate(img1, img2).forward.shape == (80, 100, 2)
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torch._dynamo's own imports
+def test_compile_option_wraps_model_lazily(ckpt_path):
+    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, compile=True)
+    assert hasattr(est.model, "_orig_mod")  # torch.compile wrapper (compiles on first call)
+    with pytest.raises(InputError, match="torch engine only"):
+        FlowEstimator(ckpt_path, device="cpu", input_size=NET, compile=True,
+                      engine="onnxruntime")

@@ -34,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"])
     parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"])
+    parser.add_argument("--compile", action="store_true",
+                        help="torch.compile the model (compile time is reported separately)")
     parser.add_argument("--backward", action="store_true", help="also compute backward flow")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--iters", type=int, default=20)
@@ -80,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     lab2 = np.roll(lab1, 4, axis=1)
 
     est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
-                        input_size=args.size, engine=args.engine)
+                        input_size=args.size, engine=args.engine, compile=args.compile)
     device = est.device
 
     def step() -> None:
@@ -88,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
 
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
-    for _ in range(args.warmup):
+    t0 = time.perf_counter()
+    step()  # first call: oneDNN primitive creation, ONNX Runtime set-up or compilation
+    first_call_s = time.perf_counter() - t0
+    for _ in range(max(args.warmup - 1, 0)):
         step()
     times = []
     for _ in range(args.iters):
@@ -108,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         "input_size": f"{frame[0]}x{frame[1]}", "device": device, "precision": args.precision,
         "engine": args.engine, "variant": ckpt.config.name, "backward": args.backward,
         "threads": args.threads or torch.get_num_threads(), "iters": args.iters,
+        "compile": args.compile, "first_call_s": round(first_call_s, 3),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
     if device.startswith("cuda"):
