@@ -56,7 +56,8 @@ def ensure_sample_bag(path: Path, frames: int, progress: bool) -> Path:
     return path
 
 
-def _tile(img, label: str):
+def labeled_tile(img, label: str):
+    """Half-size copy of `img` with `label` written in its top-left corner."""
     import cv2
     import numpy as np
 
@@ -80,12 +81,13 @@ def preview_row(result: Any) -> Any:
     sem = colorize(result.labels1) if result.labels1 is not None else np.zeros_like(img)
     bnd = img.copy()
     bnd[result.motion_boundary] = (255, 0, 255)
-    tiles = [_tile(img, "image t"), _tile(sem, "semantics"), _tile(result.flow_color, "flow")]
-    tiles.append(_tile(bnd, "motion boundaries"))
+    tiles = [labeled_tile(img, "image t"), labeled_tile(sem, "semantics"),
+             labeled_tile(result.flow_color, "flow")]
+    tiles.append(labeled_tile(bnd, "motion boundaries"))
     if result.gt_flow is not None:
         err = error_image(result.flow, result.gt_flow, result.gt_valid)
         epe = result.metrics["EPE_all"] if result.metrics else float("nan")
-        tiles.append(_tile(err, f"error (EPE {epe:.2f} px)"))
+        tiles.append(labeled_tile(err, f"error (EPE {epe:.2f} px)"))
     return np.concatenate(tiles, axis=1)
 
 
