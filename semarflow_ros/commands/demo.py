@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", help="model checkpoint (default: the bundled model)")
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
     parser.add_argument("--precision", default="fp32", help="fp32, bf16 or fp16 (CUDA)")
+    parser.add_argument("--input-size", metavar="HxW",
+                        help="network input size (default: the checkpoint's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -121,8 +123,16 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     sample = ensure_sample_bag(out / "sample_drive", args.frames, not args.no_progress)
+    kwargs = {}
+    if args.input_size:
+        try:
+            h, w = (int(x) for x in args.input_size.lower().split("x"))
+        except ValueError:
+            raise InputError(
+                f"--input-size must look like 256x832, got {args.input_size!r}") from None
+        kwargs["input_size"] = (h, w)
     estimator = FlowEstimator(checkpoint=args.checkpoint, device=args.device,
-                              precision=args.precision)
+                              precision=args.precision, **kwargs)
     out_bag = out / "demo"
     summary = replay_bag(sample, out_bag, estimator=estimator, copy_input=True,
                          overwrite=True, progress=not args.no_progress,
