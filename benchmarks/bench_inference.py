@@ -11,6 +11,12 @@ time (the minimum is the most robust on a shared machine) and median CPU time.
 
 from __future__ import annotations
 
+import os
+
+# as in the product (semarflow_core.model): all configurations, the release's included,
+# run with sleeping idle OpenMP threads; export OMP_WAIT_POLICY=ACTIVE to compare spinning
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import contextlib
 import json
@@ -73,10 +79,10 @@ def main(argv=None) -> int:
     torch.manual_seed(0)
     model = build_model(cfg).eval()
 
-    def product(precision: str, fuse: bool, channels_last: bool = True):
+    def product(precision: str, fuse: bool, channels_last: bool = True, compile: bool = False):
         m = build_model(cfg)
         m.load_state_dict(model.state_dict())
-        m = prepare_for_inference(m, "cpu", precision, fuse=fuse)
+        m = prepare_for_inference(m, "cpu", precision, fuse=fuse, compile=compile)
         if not channels_last:
             m = m.to(memory_format=torch.contiguous_format)
         xs = make_inputs(h, w, channels_last)
@@ -95,6 +101,8 @@ def main(argv=None) -> int:
         "bf16": product("bf16", False),                      # + bf16 weights (AMX)
         "bf16_fused": product("bf16", True),                 # everything (the product)
     }
+    if "compiled" in args.steps:  # torch.compile with frozen weights (compiles for minutes)
+        steps["compiled"] = product("fp32", False, compile=True)
     wanted = args.steps.split(",")
     if "onnxruntime" in wanted:
         steps["onnxruntime"] = _ort_runner(model, nchw, h, w, args.threads)
@@ -124,10 +132,12 @@ def main(argv=None) -> int:
     mag = ref.float().norm(dim=1).mean().item()
     if args.json:
         print(json.dumps({"size": args.size, "threads": args.threads, "steps": rows,
-                          "mean_flow_px": mag}))
+                          "mean_flow_px": mag,
+                          "omp_wait_policy": os.environ["OMP_WAIT_POLICY"]}))
     else:
         print(f"size {args.size}, {args.threads} threads, {args.rounds} rounds, "
-              f"variant {args.variant}, mean |flow| of {first}: {mag:.2f} px")
+              f"variant {args.variant}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, "
+              f"mean |flow| of {first}: {mag:.2f} px")
         for k, r in rows.items():
             print(f"  {k:<12} median {r['median_ms']:7.1f} ms x{r['speedup']:5.2f}  "
                   f"min {r['min_ms']:7.1f} ms x{r['min_speedup']:5.2f}  "

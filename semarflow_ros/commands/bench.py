@@ -8,6 +8,12 @@ randomly initialised model of `--variant` is timed (speed does not depend on wei
 
 from __future__ import annotations
 
+import os
+
+# before torch loads (it is imported inside run): idle OpenMP threads sleep instead of
+# spinning, which on shared CPUs made inference 5-10x slower (see semarflow_core.model)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import json
 import resource
@@ -114,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         "engine": args.engine, "variant": ckpt.config.name, "backward": args.backward,
         "threads": args.threads or torch.get_num_threads(), "iters": args.iters,
         "compile": args.compile, "first_call_s": round(first_call_s, 3),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
     if device.startswith("cuda"):
