@@ -48,10 +48,12 @@ def zero(img1, _img2, _s1, _s2) -> np.ndarray:
     return np.zeros((*img1.shape[:2], 2), np.float32)
 
 
-def model_method(checkpoint: str | None, precision: str) -> FlowFn:
+def model_method(checkpoint: str | None, precision: str,
+                 input_size: tuple[int, int] | None = None) -> FlowFn:
     from semarflow_core.estimator import FlowEstimator
 
-    est = FlowEstimator(checkpoint=checkpoint, device="cpu", precision=precision)
+    kwargs = {"input_size": input_size} if input_size else {}
+    est = FlowEstimator(checkpoint=checkpoint, device="cpu", precision=precision, **kwargs)
 
     def fn(img1, img2, s1, s2):
         if est.uses_semantics:
@@ -120,6 +122,9 @@ def main() -> int:
                         help="model checkpoints to evaluate (default: the bundled model)")
     parser.add_argument("--methods", default="zero,dis_fast,dis_medium,farneback,model")
     parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--input-sizes", default="",
+                        help="network sizes to evaluate, e.g. 256x832,128x384 (default: the "
+                             "estimator's default)")
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, help="write the full JSON report here")
@@ -142,9 +147,12 @@ def main() -> int:
             methods["OpenCV Farneback"] = farneback
         elif m == "model":
             ckpts = [c.split("=", 1) for c in args.checkpoint] or [("SemARFlow (bundled)", None)]
+            sizes = [tuple(int(v) for v in t.split("x")) for t in args.input_sizes.split(",") if t]
             for name, path in ckpts:
-                for prec in args.precisions.split(","):
-                    methods[f"{name} {prec}"] = model_method(path, prec)
+                for size in sizes or [None]:
+                    tag = f" @{size[0]}x{size[1]}" if size else ""
+                    for prec in args.precisions.split(","):
+                        methods[f"{name}{tag} {prec}"] = model_method(path, prec, size)
         else:
             raise SystemExit(f"error: unknown method {m!r}")
     rows = {}
