@@ -10,6 +10,10 @@ EPE against fp32 on realistic scenes with a trained model.
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads (see bench_inference)
+
 import argparse
 import json
 import sys
