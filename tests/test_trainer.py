@@ -145,3 +145,23 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "optim.bogus" in capsys.readouterr().err
     assert main(["train", "--resume", str(tmp_path / "not_a_run")]) == 2
     assert "config.yaml" in capsys.readouterr().err
+
+
+def test_model_init_starts_from_checkpoint_weights(tmp_path):
+    data = make_sequences(tmp_path / "seq", n_seq=1, n_frames=2)
+    first = tiny_config(data)
+    first["optim"]["iters"] = 2
+    run_training(resolve(first), out=tmp_path / "a")
+    trained = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")
+    second = tiny_config(data)
+    second["optim"]["iters"] = 1
+    second["optim"]["lr"] = [{"start": 0, "type": "constant", "lr": 0.0}]  # weights unchanged
+    second["model"] = {"init": str(tmp_path / "a" / "checkpoints" / "last.pt")}
+    run_training(resolve(second), out=tmp_path / "b")
+    after = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")
+    for name, tensor in trained.state_dict.items():
+        assert torch.equal(tensor, after.state_dict[name]), name
+    wrong = tiny_config(data)
+    wrong["model"] = {"variant": "arflow", "init": str(tmp_path / "a" / "checkpoints" / "last.pt")}
+    with pytest.raises(InputError, match=r"model\.init"):
+        run_training(resolve(wrong), out=tmp_path / "c")

@@ -36,7 +36,9 @@ def _dataclass_defaults(cls: type, skip: tuple[str, ...] = ()) -> dict[str, Any]
 DEFAULTS: dict[str, Any] = {
     "name": "semarflow",
     "seed": 0,
-    "model": {"variant": "final", "sem_enc_layers": None, "learned_upsampler": None},
+    # init: a checkpoint whose weights the run starts from (fine-tuning / a new schedule)
+    "model": {"variant": "final", "sem_enc_layers": None, "learned_upsampler": None,
+              "init": None},
     "data": {
         "size": [256, 832],
         "hflip": True,

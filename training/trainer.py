@@ -125,6 +125,8 @@ class Trainer:
         random.seed(seed)
         self.mcfg = model_config(cfg)
         self.model = build_model(self.mcfg).to(self.device)
+        if cfg["model"].get("init") and not resume:
+            self._init_weights(Path(cfg["model"]["init"]))
         self.net = dist_utils.wrap_model(self.model, self.dist)
         o = cfg["optim"]
         self.optimizer = torch.optim.Adam(
@@ -165,6 +167,17 @@ class Trainer:
             self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.iteration)
         self._loader_stage = -1
         self._loader_iter = None
+
+    def _init_weights(self, path: Path) -> None:
+        """Start from the weights of a checkpoint of the same variant (fine-tuning, a new
+        schedule); optimiser, schedule and caches start fresh."""
+        from semarflow_core.checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(path)
+        if ckpt.config != self.mcfg:
+            raise InputError(f"{path}: model.init is a {ckpt.config} checkpoint, the config "
+                             f"trains {self.mcfg}")
+        self.model.load_state_dict(ckpt.state_dict)
 
     # --------------------------------------------------------------------- data stream
     def _stage_index(self, it: int) -> int:
