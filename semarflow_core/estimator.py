@@ -10,12 +10,8 @@ size nothing is resized, so the result is exactly the network's output 0.
 
 from __future__ import annotations
 
-import os
-
-# before torch loads: idle OpenMP threads sleep instead of spinning (see semarflow_core.model)
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -8,14 +8,9 @@ randomly initialised model of `--variant` is timed (speed does not depend on wei
 
 from __future__ import annotations
 
-import os
-
-# before torch loads (it is imported inside run): idle OpenMP threads sleep instead of
-# spinning, which on shared CPUs made inference 5-10x slower (see semarflow_core.model)
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
 import json
+import os
 import resource
 import statistics
 import time

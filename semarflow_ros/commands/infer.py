@@ -10,12 +10,6 @@ FLOW (and --backward) are written by extension: .flo, .png (KITTI 16-bit) or .np
 
 from __future__ import annotations
 
-import os
-
-# before torch loads (it is imported inside run): idle OpenMP threads sleep instead of
-# spinning, which on shared CPUs made inference 5-10x slower (see semarflow_core.model)
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
 from pathlib import Path
 
