@@ -1,0 +1,68 @@
+"""Package a training checkpoint as the bundled default model, with its provenance.
+
+    python -m training.ship_model RUN_DIR [RUN_DIR ...] --report REPORT.json [--out PATH]
+
+Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` and writes them (fp32,
+our checkpoint format, atomically) to `semarflow_core/weights/semarflow_synth.pt` with
+metadata: the resolved recipe of every run (a run continued from another with
+``model.init`` is a phase of the same training), total iterations, the synthetic data
+seeds, and the `synth-val` metrics of the accuracy report
+(``benchmarks/accuracy_synth_val.py --out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from semarflow_core.checkpoint import load_checkpoint, save_checkpoint
+from semarflow_core.estimator import DEFAULT_CHECKPOINT
+
+
+def _phase(run_dir: Path) -> dict[str, Any]:
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    meta = load_checkpoint(run_dir / "checkpoints" / "last.pt").metadata
+    seeds = [{"first_seed": int(s["dataset"].get("seed_offset", 0)),
+              "pairs": int(s["dataset"].get("num_pairs", 0)),
+              "type": s["dataset"].get("type")} for s in cfg["data"]["stages"]]
+    return {"run": run_dir.name, "iterations": int(meta["iteration"]), "config": cfg,
+            "train_data": seeds, "validation": meta.get("validation", {})}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, nargs="+", help="run directories, in training order")
+    parser.add_argument("--report", type=Path, required=True,
+                        help="JSON written by benchmarks/accuracy_synth_val.py --out")
+    parser.add_argument("--method", help="row of the report holding this model's numbers")
+    parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
+    args = parser.parse_args()
+
+    phases = [_phase(r) for r in args.runs]
+    last = load_checkpoint(args.runs[-1] / "checkpoints" / "last.pt")
+    report = json.loads(args.report.read_text())
+    rows = report["results"]
+    method = args.method or next(k for k in rows if k.startswith("SemARFlow"))
+    metadata = {
+        "name": "semarflow_synth",
+        "trained_on": "procedural street scenes (training.synth), unsupervised",
+        "iterations": sum(p["iterations"] for p in phases),
+        "image_size": phases[-1]["config"]["data"]["size"],
+        "phases": phases,
+        "synth_val": {"method": method, "pairs": report["pairs"], "machine": report["machine"],
+                      **{k: v for k, v in rows[method].items() if k != "per_class"},
+                      "per_class": rows[method].get("per_class", {})},
+    }
+    save_checkpoint(args.out, last.config, last.state_dict, metadata)
+    print(f"wrote {args.out} ({args.out.stat().st_size / 2**20:.1f} MiB): "
+          f"{metadata['iterations']} iterations, synth-val EPE "
+          f"{rows[method]['EPE_all']:.2f} px, Fl {rows[method]['Fl_all']:.2f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
