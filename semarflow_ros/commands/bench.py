@@ -18,13 +18,13 @@ from pathlib import Path
 
 from semarflow_core.errors import InputError
 
-from .infer import parse_size
+from . import network_size_arg
 
 HELP = "Measure inference latency, frames per second and memory"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
+    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
                         help="network input size (default 256x832)")
     parser.add_argument("--input-size", type=str, default=None, metavar="HxW",
                         help="camera frame size fed to the estimator (default: --size)")

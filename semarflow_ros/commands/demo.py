@@ -17,6 +17,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from . import network_size_arg
+
 HELP = "Run the demo: replay the bundled sample bag through the bundled model"
 
 DEMO_SEED = 1_500_000  # an evaluation-reserved seed: the bundled model never trained on it
@@ -33,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", help="model checkpoint (default: the bundled model)")
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
     parser.add_argument("--precision", default="fp32", help="fp32, bf16 or fp16 (CUDA)")
-    parser.add_argument("--input-size", metavar="HxW",
+    parser.add_argument("--input-size", type=network_size_arg, metavar="HxW",
                         help="network input size (default: the checkpoint's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -123,14 +125,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     sample = ensure_sample_bag(out / "sample_drive", args.frames, not args.no_progress)
-    kwargs = {}
-    if args.input_size:
-        try:
-            h, w = (int(x) for x in args.input_size.lower().split("x"))
-        except ValueError:
-            raise InputError(
-                f"--input-size must look like 256x832, got {args.input_size!r}") from None
-        kwargs["input_size"] = (h, w)
+    kwargs = {"input_size": args.input_size} if args.input_size else {}
     estimator = FlowEstimator(checkpoint=args.checkpoint, device=args.device,
                               precision=args.precision, **kwargs)
     out_bag = out / "demo"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from semarflow_core.errors import InputError
 
-from .infer import parse_size
+from . import network_size_arg
 
 HELP = "Export a checkpoint to an ONNX model"
 
@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", type=Path, help="output .onnx file")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="checkpoint (default: the bundled model)")
-    parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
+    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
                         help="network input size, multiples of 64 (default 256x832)")
     parser.add_argument("--no-check", action="store_true",
                         help="skip the ONNX Runtime vs PyTorch comparison")

@@ -17,18 +17,10 @@ import numpy as np
 
 from semarflow_core.errors import InputError
 
+from . import network_size_arg
+
 HELP = "Estimate flow for one image pair (+ semantic maps) and write it"
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'256x832' -> (256, 832)."""
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be HxW, e.g. 256x832, got {text!r}") from None
-    if h <= 0 or w <= 0 or h % 64 or w % 64:
-        raise argparse.ArgumentTypeError(f"size must be positive multiples of 64, got {text!r}")
-    return h, w
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,7 +29,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"],
                         help="fp16 needs CUDA; bf16 is fast on CPUs with AMX (default fp32)")
-    parser.add_argument("--size", type=parse_size, default=(256, 832), metavar="HxW",
+    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
                         help="network input size, multiples of 64 (default 256x832)")
     parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"],
                         help="onnxruntime: CPU fp32 via a cached ONNX export (default torch)")

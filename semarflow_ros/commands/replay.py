@@ -17,15 +17,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from . import size_arg
+
 HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
 
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW (e.g. 256x832), got {text!r}") from None
-    return h, w
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="model checkpoint (default: the bundled model)")
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
     parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"))
-    parser.add_argument("--input-size", type=_size, default=None, metavar="HxW",
+    parser.add_argument("--input-size", type=size_arg, default=None, metavar="HxW",
                         help="network input size, multiples of 64 (default: the estimator's)")
     parser.add_argument("--copy-input", action="store_true",
                         help="copy every input topic into the output bag")

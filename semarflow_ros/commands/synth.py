@@ -19,15 +19,10 @@ import sys
 import time
 from pathlib import Path
 
+from . import size_arg
+
 HELP = "Render procedural driving scenes with exact ground-truth flow"
 
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW such as 256x832, got {text!r}") from None
-    return h, w
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="benchmark: number of frame pairs (default 10; synth-val: 200)")
     parser.add_argument("--seed", type=int, default=None, metavar="S",
                         help="first scene seed; pair/sequence i uses seed S+i (default 0)")
-    parser.add_argument("--size", type=_size, default=None, metavar="HxW",
+    parser.add_argument("--size", type=size_arg, default=None, metavar="HxW",
                         help="image size (default 256x832)")
     parser.add_argument("--split", choices=("synth-val",), default=None,
                         help="write a fixed benchmark split (seeds and size are fixed)")
