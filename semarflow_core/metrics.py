@@ -15,6 +15,7 @@ pool pixels over the whole set (what the KITTI devkit does, ``pooled=True``).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -134,6 +135,17 @@ def _per_class_table(
     return table
 
 
+def _sum_counts(per_image: Iterable[dict[str, list[float]]]) -> dict[str, list[float]]:
+    """Add up [pixels, EPE sum, outliers] per key over images."""
+    totals: dict[str, list[float]] = {}
+    for counts in per_image:
+        for key, c in counts.items():
+            t = totals.setdefault(key, [0, 0.0, 0])
+            for i in range(3):
+                t[i] += c[i]
+    return totals
+
+
 def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, Any]:
     """Combine `evaluate_pair` results over a set of images.
 
@@ -145,12 +157,7 @@ def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, 
     if not results:
         raise InputError("nothing to aggregate: no evaluated pairs")
     summary: dict[str, Any] = {"pairs": len(results)}
-    totals: dict[str, list[float]] = {}
-    for res in results:
-        for region, c in res["counts"].items():
-            t = totals.setdefault(region, [0, 0.0, 0])
-            for i in range(3):
-                t[i] += c[i]
+    totals = _sum_counts(r["counts"] for r in results)
     if pooled:
         summary.update(_metrics_from_counts(totals))
     else:
@@ -160,12 +167,7 @@ def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, 
                 if values:
                     summary[key] = float(np.mean(values))
     if all("class_counts" in r for r in results):
-        class_totals: dict[str, list[float]] = {}
-        for res in results:
-            for name, c in res["class_counts"].items():
-                t = class_totals.setdefault(name, [0, 0.0, 0])
-                for i in range(3):
-                    t[i] += c[i]
+        class_totals = _sum_counts(r["class_counts"] for r in results)
         ordered = {n: class_totals[n] for n in TRAIN_CLASSES if n in class_totals}
         summary["per_class"] = _per_class_table(ordered, int(totals["all"][0]))
     return summary
