@@ -1,0 +1,34 @@
+"""The bundled default model: present, loads safely, and says where it came from."""
+
+import numpy as np
+
+from semarflow_core.checkpoint import load_checkpoint
+from semarflow_core.estimator import DEFAULT_CHECKPOINT, FlowEstimator
+from semarflow_core.model import ModelConfig
+
+
+def test_bundled_checkpoint_is_the_final_variant_with_provenance():
+    assert DEFAULT_CHECKPOINT.is_file(), f"{DEFAULT_CHECKPOINT} is not shipped"
+    assert DEFAULT_CHECKPOINT.stat().st_size <= 12 * 2**20
+    ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    assert ckpt.config == ModelConfig.final()
+    meta = ckpt.metadata
+    assert meta["iterations"] > 0
+    assert meta["phases"] and all("config" in p for p in meta["phases"])
+    seeds = [d["first_seed"] for p in meta["phases"] for d in p["train_data"]]
+    assert all(s < 1_000_000 for s in seeds)  # never trained on synth-val seeds
+    val = meta["synth_val"]
+    assert val["pairs"] == 200
+    for key in ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg", "per_class"):
+        assert key in val
+
+
+def test_default_estimator_uses_the_bundled_model():
+    est = FlowEstimator(device="cpu", input_size=(64, 192))
+    assert est.uses_semantics
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, size=(60, 180, 3), dtype=np.uint8)
+    sem = rng.integers(0, 19, size=(60, 180), dtype=np.uint8)
+    flow = est.estimate(img, img, sem, sem).forward
+    assert flow.shape == (60, 180, 2) and flow.dtype == np.float32
+    assert np.isfinite(flow).all()
