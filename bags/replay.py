@@ -31,6 +31,7 @@ import numpy as np
 from bags.errors import BagError
 from bags.io import IMAGE_TYPE, BagReader, BagWriter, header_stamp_ns
 from semarflow_core.errors import InputError
+from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEFAULT_IMAGE_TOPIC = "/camera/image_raw"
 DEFAULT_SEMANTIC_TOPIC = "/camera/semantic"
@@ -167,9 +168,9 @@ def replay_bag(
     occlusion: bool = False,
     start_s: float | None = None,
     end_s: float | None = None,
-    sync_tolerance_s: float = 0.02,
+    sync_tolerance_s: float = DEFAULT_SYNC_TOLERANCE_S,
     sync_queue_size: int = 30,
-    max_frame_gap_s: float = 1.0,
+    max_frame_gap_s: float = DEFAULT_MAX_FRAME_GAP_S,
     boundary_kwargs: dict[str, Any] | None = None,
     overwrite: bool = False,
     progress: bool = True,
@@ -223,7 +224,8 @@ def replay_bag(
             raise BagError(f"--end ({end_s} s) must be after --start ({start_s} s)")
         specs = {t: reader.copy_spec(t) for t in topics} if copy_input else {}
 
-        sync = StampSynchronizer(sync_tolerance_s, sync_queue_size, require_semantic=uses_sem)
+        sync = StampSynchronizer(sync_tolerance_s, sync_queue_size, require_semantic=uses_sem,
+                                 jump_reset_s=max_frame_gap_s)
         total = reader.counts.get(image_topic, 0) if start_s is None and end_s is None else None
         bar = _progress(total, progress)
         gt_pending: OrderedDict[int, np.ndarray] = OrderedDict()

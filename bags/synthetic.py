@@ -61,11 +61,14 @@ def write_translation_bag(
     fps: float = 10.0,
     seed: int = 0,
     semantic_delay_ns: int = 0,
+    semantic_stamp_offset_ns: int = 0,
     with_gt: bool = True,
     frame_id: str = "camera",
 ) -> Path:
     """Write the bag and return its path. `semantic_delay_ns` offsets the semantic maps'
-    bag time (a segmenter's latency; their header stamps still equal the images')."""
+    bag time (a segmenter's latency; their header stamps still equal the images');
+    `semantic_stamp_offset_ns` offsets their header stamps (a segmenter stamping with its
+    own clock), which is what the synchronizer's tolerance is for."""
     rgbs, sems, flows = translation_frames(n, size, shift, seed)
     h, w = size
     dt = round(1e9 / fps)
@@ -75,8 +78,9 @@ def write_translation_bag(
             stamp = T0_NS + t * dt
             bag.write_image("/camera/image_raw", stamp, frame_id, rgbs[t], "rgb8")
             bag.write_camera_info("/camera/camera_info", stamp, frame_id, k, w, h)
-            bag.write_image("/camera/semantic", stamp, frame_id, sems[t], "mono8",
-                            log_time_ns=stamp + semantic_delay_ns)
+            sem_stamp = stamp + semantic_stamp_offset_ns
+            bag.write_image("/camera/semantic", sem_stamp, frame_id, sems[t], "mono8",
+                            log_time_ns=sem_stamp + semantic_delay_ns)
             if with_gt and t > 0:
                 bag.write_image("/ground_truth/flow", stamp, frame_id, flows[t - 1], "32FC2",
                                 log_time_ns=stamp + 1)

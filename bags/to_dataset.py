@@ -39,6 +39,7 @@ from bags.io import BagReader, header_stamp_ns
 from semarflow_core.dataset_layout import SequenceLayout, frame_name
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write
+from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
 
 MARKER = ".bag2dataset-progress.json"
 DIS_MAX_WIDTH = 320  # the static-frame test runs on images downscaled to this width
@@ -53,7 +54,7 @@ class ConvertOptions:
     semantic_format: str = "trainid"
     stride: int = 1
     min_flow_px: float = 0.0
-    sync_tolerance_s: float = 0.02
+    sync_tolerance_s: float = DEFAULT_SYNC_TOLERANCE_S
     png_compression: int = 1
 
     def as_dict(self) -> dict[str, Any]:

@@ -28,6 +28,11 @@ from semarflow_core.errors import InputError
 
 TOPICS = ("image", "semantic")
 
+# Defaults shared by the live node, `semarflow replay` and `semarflow bag2dataset`, so that
+# replaying a bag pairs and resets exactly as the node would have on the same stream.
+DEFAULT_SYNC_TOLERANCE_S = 0.01
+DEFAULT_MAX_FRAME_GAP_S = 0.5
+
 
 @dataclass(frozen=True)
 class SyncedPair:

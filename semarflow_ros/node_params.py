@@ -15,6 +15,7 @@ from typing import Any
 from semarflow_core.boundaries import BoundarySettings
 from semarflow_core.errors import InputError
 from semarflow_core.labels import resolve_classes
+from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEVICE_RE = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 PRECISIONS = ("fp32", "fp16", "bf16")
@@ -48,10 +49,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("semantic_format", "trainid",
               "Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore",
               choices=SEMANTIC_FORMATS),
-    ParamSpec("sync_tolerance", 0.01,
+    ParamSpec("sync_tolerance", DEFAULT_SYNC_TOLERANCE_S,
               "Max stamp difference (s) between an image and its semantic map",
               lo=0.0, hi=1.0),
-    ParamSpec("max_frame_gap", 0.5,
+    ParamSpec("max_frame_gap", DEFAULT_MAX_FRAME_GAP_S,
               "Max time (s) between the two frames of a pair; a larger gap resets the pair",
               lo=0.001, hi=3600.0),
     ParamSpec("queue_size", 10, "Subscription depth and synchronizer buffer per topic",

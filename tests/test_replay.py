@@ -268,3 +268,26 @@ def test_foreign_types_are_copied_and_ros1_bags_read(tmp_path: Path) -> None:
     np.testing.assert_array_equal(img.data.reshape(*SIZE, 3), rgbs[2])
     assert [header_stamp_ns(m.msg) for m in got["/semarflow/flow"]] == [
         T0_NS + 100_000_000, T0_NS + 200_000_000]
+
+
+def test_replay_pairs_like_the_node_by_default(tmp_path: Path) -> None:
+    """Default tolerance and frame gap are the node's: semantic stamps 15 ms late are not paired
+    (node default 10 ms) and 1.5 fps frames (0.67 s apart, node max_frame_gap 0.5 s) are
+    never compared, exactly what `flow_node` would do on the same stream."""
+    from semarflow_ros.node_params import SPECS
+
+    node = {name: spec.default for name, spec in SPECS.items()}
+    delayed = _bag(tmp_path, "delayed", semantic_stamp_offset_ns=15_000_000)
+    est = OracleEstimator()
+    with pytest.raises(BagError, match="image without matching semantic map: 6"):
+        replay_bag(delayed, tmp_path / "out1", estimator=est, progress=False)
+    assert not est.calls and not (tmp_path / "out1").exists()
+    summary = replay_bag(delayed, tmp_path / "out2", estimator=est, progress=False,
+                         sync_tolerance_s=node["sync_tolerance"] + 0.01)
+    assert summary.pairs_processed == 5
+    slow = _bag(tmp_path, "slow", fps=1.5)
+    with pytest.raises(BagError, match="frame gap > max_frame_gap: 5"):
+        replay_bag(slow, tmp_path / "out3", estimator=OracleEstimator(), progress=False)
+    summary = replay_bag(slow, tmp_path / "out4", estimator=OracleEstimator(), progress=False,
+                         max_frame_gap_s=node["max_frame_gap"] + 0.5)
+    assert summary.pairs_processed == 5

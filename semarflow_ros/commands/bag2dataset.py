@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
+
 HELP = "Convert bags into the sequence layout training reads"
 
 
@@ -30,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="drop frames with mean motion below X px from the last kept one")
     parser.add_argument("--val-fraction", type=float, default=0.0, metavar="F",
                         help="share of sequences in the validation split")
-    parser.add_argument("--sync-tolerance", type=float, default=0.02, metavar="S",
+    parser.add_argument("--sync-tolerance", type=float, default=DEFAULT_SYNC_TOLERANCE_S,
+                        metavar="S",
                         help="largest image/semantic stamp difference paired (seconds)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N", help="bags in parallel")
     parser.add_argument("--force", action="store_true",

@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
+
 from . import size_arg
 
 HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
@@ -47,9 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start S seconds after the beginning of the bag")
     parser.add_argument("--end", type=float, default=None, metavar="S",
                         help="stop S seconds after the beginning of the bag")
-    parser.add_argument("--sync-tolerance", type=float, default=0.02, metavar="S",
+    parser.add_argument("--sync-tolerance", type=float, default=DEFAULT_SYNC_TOLERANCE_S,
+                        metavar="S",
                         help="largest image/semantic stamp difference paired (seconds)")
-    parser.add_argument("--max-frame-gap", type=float, default=1.0, metavar="S",
+    parser.add_argument("--max-frame-gap", type=float, default=DEFAULT_MAX_FRAME_GAP_S,
+                        metavar="S",
                         help="do not pair frames further apart than this (seconds)")
     parser.add_argument("--force", action="store_true", help="replace OUT_BAG if it exists")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
