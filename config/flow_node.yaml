@@ -10,6 +10,8 @@
     device: "auto"
     # Inference precision (read-only)
     precision: "fp32"
+    # Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached) (read-only)
+    engine: "torch"
     # Network input height in px (multiple of 64) (read-only)
     input_height: 256
     # Network input width in px (multiple of 64) (read-only)

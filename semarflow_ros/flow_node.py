@@ -137,7 +137,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 self.estimator = FlowEstimator(
                     checkpoint=v["checkpoint"] or None, device=v["device"],
                     precision=v["precision"], input_size=(v["input_height"], v["input_width"]),
-                    label_format="trainid")
+                    label_format="trainid", engine=v["engine"])
             except SemarflowError as exc:
                 raise NodeConfigError(f"cannot load the model: {exc}") from None
             except (RuntimeError, ValueError, OSError) as exc:  # e.g. CUDA unavailable
@@ -343,6 +343,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             extra = {
                 "device": str(self.estimator.device),
                 "precision": str(self.estimator.precision),
+                "engine": str(self.estimator.engine),
                 "input_size": f"{self.values['input_height']}x{self.values['input_width']}",
                 "uses_semantics": str(self.uses_semantics).lower(),
                 "pending_images": str(self.sync.pending("image")),

@@ -19,6 +19,7 @@ from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_
 
 DEVICE_RE = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 PRECISIONS = ("fp32", "fp16", "bf16")
+ENGINES = ("torch", "onnxruntime")  # = semarflow_core.estimator.ENGINES (not imported: torch)
 SEMANTIC_FORMATS = ("trainid", "labelid")
 RELIABILITIES = ("best_effort", "reliable")
 
@@ -42,6 +43,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec("device", "auto", "Torch device: auto, cpu, cuda, cuda:N", read_only=True),
     ParamSpec("precision", "fp32", "Inference precision", choices=PRECISIONS, read_only=True),
+    ParamSpec("engine", "torch",
+              "Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached)",
+              choices=ENGINES, read_only=True),
     ParamSpec("input_height", 256, "Network input height in px (multiple of 64)",
               lo=64, hi=2048, step=64, read_only=True),
     ParamSpec("input_width", 832, "Network input width in px (multiple of 64)",

@@ -54,14 +54,14 @@ def make_checkpoint(path: Path, variant: str = "final") -> Path:
 
 
 def start_node(domain_id: int, log: Path, ros_args: list[str],
-               via_cli: bool = False) -> subprocess.Popen:
+               via_cli: bool = False, env: dict[str, str] | None = None) -> subprocess.Popen:
     """Start `flow_node --ros-args ...` (or `semarflow node --ros-args ...`) as a subprocess;
     stdout+stderr go to `log`."""
     fh = open(log, "w")  # noqa: SIM115 - closed by the caller via the process
     prog = ["semarflow_ros.cli", "node"] if via_cli else ["semarflow_ros.flow_node"]
     return subprocess.Popen([sys.executable, "-m", *prog, "--ros-args", *ros_args],
                             stdout=fh, stderr=subprocess.STDOUT, cwd=REPO,
-                            env=ros_env(domain_id))
+                            env=dict(ros_env(domain_id), **(env or {})))
 
 
 def scene(k: int, h: int = 96, w: int = 160, dx: int = 3) -> tuple[np.ndarray, np.ndarray]:

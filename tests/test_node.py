@@ -49,6 +49,7 @@ BAD_STARTS = {  # parameter override -> text the error line must contain
     "sync_tolerance:=-1.0": "sync_tolerance",
     "boundary_classes:=[cars]": "boundary_classes",
     "checkpoint:=/nonexistent/model.pt": "cannot load the model",
+    "engine:=tensorrt": "engine",
 }
 
 
@@ -74,14 +75,15 @@ def env(tmp_path_factory):
         *NET, "-p", "publish_occlusion:=true"])
     rear = start_node(domain, tmp / "rear.log", [
         "-r", "__ns:=/rear", "-p", f"checkpoint:={ck_base}", *NET,
-        "-p", "qos_reliability:=reliable"], via_cli=True)  # `semarflow node` runs the same
+        "-p", "qos_reliability:=reliable", "-p", "engine:=onnxruntime"],  # `semarflow node`
+        via_cli=True, env={"SEMARFLOW_CACHE": str(tmp / "onnx-cache")})  # runs the same
     bad = {arg: subprocess.Popen(
         [sys.executable, "-m", "semarflow_ros.flow_node", "--ros-args", "-r", "__ns:=/bad",
          "-p", f"checkpoint:={ck_sem}", *NET, "-p", arg], cwd=REPO, env=ros_env(domain),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for arg in BAD_STARTS}
     harness = Harness(domain, ["/front", "/rear"])
     ok = harness.wait_connected([FRONT_IMAGE, FRONT_SEM], "/front/flow", timeout=90)
-    ok = ok and harness.wait_connected([REAR_IMAGE], "/rear/flow", timeout=30)
+    ok = ok and harness.wait_connected([REAR_IMAGE], "/rear/flow", timeout=90)  # ONNX export
     state = dict(harness=harness, front=front, rear=rear, bad=bad, tmp=tmp, clock=Clock(),
                  est_sem=FlowEstimator(ck_sem, "cpu", "fp32", (64, 128)),
                  est_base=FlowEstimator(ck_base, "cpu", "fp32", (64, 128)))
@@ -154,10 +156,13 @@ def test_yaml_holds_exactly_the_declared_defaults_and_launch_file_compiles():
 
 
 def test_parameter_checks():
+    from semarflow_core import estimator
+
+    assert node_params.ENGINES == estimator.ENGINES
     assert node_params.check_all(node_params.DEFAULTS) == []
     bad = {"input_width": 100, "device": "tpu", "precision": "int8", "queue_size": 0,
            "boundary_relative": float("nan"), "publish_color": 1, "boundary_classes": ["x"],
-           "max_frame_gap": 0.0, "semantic_format": "ade"}
+           "max_frame_gap": 0.0, "semantic_format": "ade", "engine": "tensorrt"}
     for name, value in bad.items():
         assert node_params.check(name, value), name
 
@@ -225,12 +230,15 @@ def test_no_semantics_node_runs_on_images_alone_with_ungated_boundaries(env):
     flow_msg = h.output("/rear/flow", t1)
     assert flow_msg is not None, log_of(env, "rear")
     flow = flow_of(flow_msg)
-    np.testing.assert_allclose(flow, est.estimate(a, b).forward, atol=1e-4, rtol=1e-4)
+    # the rear node runs ONNX Runtime: equal to torch up to float reassociation
+    np.testing.assert_allclose(flow, est.estimate(a, b).forward, atol=1e-3, rtol=1e-3)
+    assert len(list((env["tmp"] / "onnx-cache").glob("*.onnx"))) == 1
     boundary = image_to_labels(h.output("/rear/motion_boundary", t1)) > 0
     np.testing.assert_array_equal(boundary, motion_boundaries(flow, None))
     assert "image only" in log_of(env, "rear")
     st = h.status("/rear/flow_node", after=time.monotonic(), timeout=3)
     assert st is not None and st[2]["uses_semantics"] == "false"
+    assert st[2]["engine"] == "onnxruntime"
 
 
 # --------------------------------------------------------------------------- bad input
