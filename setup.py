@@ -34,7 +34,8 @@ EXTRAS_REQUIRE = {
     ],
     # ONNX export and ONNX Runtime inference.
     "onnx": ["onnx>=1.16", "onnxscript>=0.2", "onnxruntime>=1.18"],
-    # Development: tests, lint, the independent MCAP reader and the colcon build check.
+    # Development: tests, lint, the independent MCAP reader, the colcon build check, and
+    # the curve fit and plots of the benchmark/figure scripts.
     "dev": [
         "pytest>=8",
         "ruff==0.17.7",
@@ -43,6 +44,7 @@ EXTRAS_REQUIRE = {
         "colcon-core>=0.17",
         "colcon-ros>=0.5",
         "scipy>=1.11",
+        "matplotlib>=3.8",
     ],
 }
 
