@@ -22,5 +22,11 @@ if [[ ! -d "$val" ]]; then
 fi
 ckpts=()
 for v in "${variants[@]}"; do ckpts+=(--checkpoint "$v=$runs/$v/checkpoints/last.pt"); done
+# scored at the training size (128 x 384) and in fp32: the ablation compares training
+# recipes, not inference settings
 "$py" benchmarks/accuracy_synth_val.py "$val" --methods model "${ckpts[@]}" \
-  --input-sizes 128x384,256x832 --out "$runs/report.json"
+  --input-sizes 128x384 --precisions fp32 --per-class --out "$runs/report.json" \
+  --compare "final @128x384 fp32:baseline @128x384 fp32" \
+  --compare "enc @128x384 fp32:baseline @128x384 fp32" \
+  --compare "final @128x384 fp32:enc @128x384 fp32" \
+  --compare "baseline @128x384 fp32:arflow @128x384 fp32"

@@ -2,11 +2,18 @@
 
 Evaluates, on the same pairs and with the same metrics code as `semarflow eval`:
 the bundled (or given) SemARFlow checkpoints in fp32 and bf16, OpenCV DIS (fast and
-medium presets), Farneback and zero flow. Prints a Markdown table and writes a JSON
-file with every number, including the per-class table.
+medium presets), Farneback and zero flow. Prints Markdown tables (the main metrics and,
+with --per-class, EPE / Fl per semantic class) and writes a JSON file with every number,
+including the per-class table and each pair's EPE-all / Fl-all / Fl-fg.
 
     python benchmarks/accuracy_synth_val.py BENCH_DIR [--checkpoint NAME=PATH ...]
         [--methods zero,dis_fast,dis_medium,farneback,model] [--out report.json]
+    python benchmarks/accuracy_synth_val.py --from-json a.json b.json --per-class \
+        [--compare "A:B" ...]     # tables of earlier reports, merged; nothing is re-run
+
+--compare "A:B" prints the paired difference A - B of EPE-all, Fl-all and Fl-fg over the
+same pairs with a 95 % bootstrap interval (10,000 resamples of the pairs): it says how
+much of a gap the choice of benchmark pairs alone could explain, not training noise.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import numpy as np
 
 from semarflow_core import flow_io, metrics
 from semarflow_core.dataset_layout import FlowBenchmarkLayout
+from semarflow_core.fileutil import atomic_write
 
 FlowFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -95,7 +103,11 @@ def evaluate(layout: FlowBenchmarkLayout, fn: FlowFn, limit: int | None = None) 
         results.append(metrics.evaluate_pair(pred, gt, valid, noc, obj, s1))
     summary = metrics.aggregate(results)
     summary["seconds_per_pair"] = float(np.median(seconds))
+    summary["per_pair"] = {pid: {k: r.get(k) for k in PER_PAIR} for pid, r in zip(ids, results)}
     return summary
+
+
+PER_PAIR = ("EPE_all", "Fl_all", "Fl_fg")
 
 
 COLUMNS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg")
@@ -115,9 +127,86 @@ def markdown_table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def per_class_table(rows: dict[str, dict], metric: str = "EPE") -> str:
+    """Classes (rows, by pixel share in the first method) x methods, one `metric` each."""
+    names = [n for n in rows if rows[n].get("per_class")]
+    if not names:
+        return ""
+    first = rows[names[0]]["per_class"]
+    classes = sorted(first, key=lambda c: -first[c]["share"])
+    lines = ["| class | share % | " + " | ".join(names) + " |",
+             "|---" * (len(names) + 2) + "|"]
+    fmt = "{:.2f}" if metric == "EPE" else "{:.1f}"
+    for cls in classes:
+        cells = [fmt.format(rows[n]["per_class"][cls][metric])
+                 if cls in rows[n]["per_class"] else "-" for n in names]
+        lines.append(f"| {cls} | {first[cls]['share']:.2f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def paired_difference(a: dict, b: dict, key: str, resamples: int = 10000,
+                      seed: int = 0) -> dict[str, float] | None:
+    """Mean of a - b over the pairs both report, with a 95 % bootstrap interval."""
+    pa, pb = a.get("per_pair") or {}, b.get("per_pair") or {}
+    ids = [i for i in pa if i in pb and pa[i].get(key) is not None
+           and pb[i].get(key) is not None]
+    if not ids:
+        return None
+    d = np.array([pa[i][key] - pb[i][key] for i in ids], float)
+    rng = np.random.default_rng(seed)
+    boot = d[rng.integers(0, len(d), (resamples, len(d)))].mean(1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {"mean": float(d.mean()), "lo": float(lo), "hi": float(hi), "pairs": len(ids)}
+
+
+def compare_lines(rows: dict[str, dict], specs: list[str]) -> list[str]:
+    """One line per 'A:B' spec: paired differences with bootstrap intervals."""
+    out = []
+    for spec in specs:
+        a, sep, b = spec.partition(":")
+        if not sep or a not in rows or b not in rows:
+            raise SystemExit(f"error: --compare {spec!r}: want 'A:B' with A and B among "
+                             f"{sorted(rows)}")
+        parts = []
+        for key in PER_PAIR:
+            r = paired_difference(rows[a], rows[b], key)
+            if r is not None:
+                parts.append(f"{key} {r['mean']:+.2f} [{r['lo']:+.2f}, {r['hi']:+.2f}]")
+        out.append(f"{a} - {b}: " + ("; ".join(parts) or "no per-pair numbers") +
+                   " (mean, 95 % bootstrap interval over pairs)")
+    return out
+
+
+def merged_reports(paths: list[Path]) -> dict[str, dict]:
+    """The `results` of several --out reports, later files winning on equal names."""
+    rows: dict[str, dict] = {}
+    for path in paths:
+        try:
+            rows.update(json.loads(path.read_text())["results"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SystemExit(f"error: {path}: not a report of this script ({exc})") from None
+    return rows
+
+
+def print_tables(rows: dict[str, dict], per_class: bool, compare: list[str]) -> None:
+    print(markdown_table(rows))
+    if per_class:
+        for metric in ("EPE", "Fl"):
+            print(f"\nPer class, {metric} ({'px' if metric == 'EPE' else '%'}):\n")
+            print(per_class_table(rows, metric))
+    for line in compare_lines(rows, compare):
+        print(line)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("bench", type=Path, help="benchmark directory (semarflow synth output)")
+    parser.add_argument("bench", type=Path, nargs="?",
+                        help="benchmark directory (semarflow synth output)")
+    parser.add_argument("--from-json", type=Path, nargs="+", metavar="REPORT",
+                        help="print the tables of earlier --out reports instead of running")
+    parser.add_argument("--per-class", action="store_true", help="also print per-class tables")
+    parser.add_argument("--compare", action="append", default=[], metavar="A:B",
+                        help="paired difference of two methods over the pairs (repeatable)")
     parser.add_argument("--checkpoint", action="append", default=[], metavar="NAME=PATH",
                         help="model checkpoints to evaluate (default: the bundled model)")
     parser.add_argument("--methods", default="zero,dis_fast,dis_medium,farneback,model")
@@ -129,6 +218,11 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, help="write the full JSON report here")
     args = parser.parse_args()
+    if args.from_json:
+        print_tables(merged_reports(args.from_json), args.per_class, args.compare)
+        return 0
+    if args.bench is None:
+        parser.error("give BENCH_DIR (or --from-json REPORT ...)")
 
     import torch
 
@@ -161,12 +255,13 @@ def main() -> int:
         print(f"{name}: EPE_all {rows[name]['EPE_all']:.3f}  Fl_all {rows[name]['Fl_all']:.2f}",
               flush=True)
     print()
-    print(markdown_table(rows))
+    print_tables(rows, args.per_class, args.compare)
     if args.out:
         report = {"benchmark": str(args.bench), "pairs": len(layout.pair_ids()[: args.limit]),
                   "machine": f"{platform.processor() or platform.machine()}, "
                              f"{torch.get_num_threads()} threads", "results": rows}
-        args.out.write_text(json.dumps(report, indent=2, sort_keys=True))
+        with atomic_write(args.out) as tmp:
+            Path(tmp).write_text(json.dumps(report, indent=2, sort_keys=True))
     return 0
 
 

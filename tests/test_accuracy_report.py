@@ -1,0 +1,58 @@
+"""benchmarks/accuracy_synth_val.py --from-json: merged tables, per-class, paired intervals."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "benchmarks" / "accuracy_synth_val.py"
+COLS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg")
+
+
+def _row(epe: list[float], per_class: dict[str, tuple[float, float, float]]) -> dict:
+    row = {c: float(sum(epe) / len(epe)) for c in COLS}
+    row["seconds_per_pair"] = 0.01
+    row["per_pair"] = {f"{i:06d}": {"EPE_all": e, "Fl_all": 10 * e, "Fl_fg": None}
+                       for i, e in enumerate(epe)}
+    row["per_class"] = {c: {"EPE": e, "Fl": f, "share": s} for c, (e, f, s) in per_class.items()}
+    return row
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
+                          text=True, cwd=REPO)
+
+
+def test_merged_reports_tables_and_paired_difference(tmp_path: Path) -> None:
+    a = tmp_path / "a.json"
+    b = tmp_path / "b.json"
+    a.write_text(json.dumps({"results": {"A": _row([1.0, 2.0, 3.0, 4.0],
+                                                   {"car": (5.0, 50.0, 10.0),
+                                                    "road": (1.0, 5.0, 60.0)})}}))
+    b.write_text(json.dumps({"results": {"B": _row([3.0, 4.0, 5.0, 6.0],
+                                                   {"car": (7.0, 70.0, 10.0)})}}))
+    proc = _run("--from-json", str(a), str(b), "--per-class", "--compare", "A:B")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "| A | 2.500 |" in out and "| B | 4.500 |" in out
+    # classes ordered by share; a class a method lacks is "-"
+    assert out.index("| road | 60.00 | 1.00 | - |") < out.index("| car | 10.00 | 5.00 | 7.00 |")
+    # a constant difference of -2 px has a zero-width interval; Fl_fg (None) is left out
+    assert "A - B: EPE_all -2.00 [-2.00, -2.00]; Fl_all -20.00 [-20.00, -20.00] (mean" in out
+
+
+def test_bad_reports_and_compare_names_are_clear_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    proc = _run("--from-json", str(bad))
+    assert proc.returncode == 1 and "not a report of this script" in proc.stderr
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"results": {"A": _row([1.0], {})}}))
+    proc = _run("--from-json", str(good), "--compare", "A:Z")
+    assert proc.returncode == 1 and "want 'A:B'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = _run()
+    assert proc.returncode == 2 and "BENCH_DIR" in proc.stderr
