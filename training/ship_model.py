@@ -22,6 +22,8 @@ import yaml
 from semarflow_core.checkpoint import load_checkpoint, save_checkpoint
 from semarflow_core.estimator import DEFAULT_CHECKPOINT
 
+SUMMARY_KEYS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg", "seconds_per_pair")
+
 
 def _phase(run_dir: Path) -> dict[str, Any]:
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
@@ -54,8 +56,12 @@ def main() -> int:
         "image_size": phases[-1]["config"]["data"]["size"],
         "phases": phases,
         "synth_val": {"method": method, "pairs": report["pairs"], "machine": report["machine"],
-                      **{k: v for k, v in rows[method].items() if k != "per_class"},
+                      **{k: v for k, v in rows[method].items()
+                         if k not in ("per_class", "per_pair")},
                       "per_class": rows[method].get("per_class", {})},
+        # the same weights at other network sizes / precisions, and the classical methods
+        "synth_val_other_rows": {name: {k: v for k, v in row.items() if k in SUMMARY_KEYS}
+                                 for name, row in rows.items() if name != method},
     }
     save_checkpoint(args.out, last.config, last.state_dict, metadata)
     print(f"wrote {args.out} ({args.out.stat().st_size / 2**20:.1f} MiB): "
