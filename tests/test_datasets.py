@@ -110,7 +110,10 @@ def test_synthetic_pairs_cache_and_seed_rules(tmp_path):
     ds = build_dataset({"type": "synthetic", "num_pairs": 2, "cache_dir": str(tmp_path / "c")},
                        SIZE)
     a = ds[1]
-    assert a["img1"].shape == (3, 64, 128) and len(list((tmp_path / "c").iterdir())) == 1
+    from training.synth import GENERATOR_VERSION
+
+    assert [p.name for p in (tmp_path / "c").iterdir()] == [GENERATOR_VERSION]
+    assert a["img1"].shape == (3, 64, 128) and len(list(ds.cache_dir.iterdir())) == 1
     b = ds[1]  # from the cache
     assert all((a[k] == b[k]).all() for k in a)
     with pytest.raises(DatasetError, match="reserved"):

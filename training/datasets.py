@@ -276,7 +276,8 @@ class SyntheticPairs(Dataset):
 
     Item i uses seed ``seed_offset + i``. Training seeds are checked against the seeds the
     synth package reserves for evaluation (synth-val); validation uses those. With
-    `cache_dir`, every rendered pair is stored there (compressed .npz, atomic) and reused
+    `cache_dir`, every rendered pair is stored in its sub-directory of the generator
+    version (`GENERATOR_VERSION`; compressed .npz, atomic) and reused
     by later epochs, workers and resumed runs, since rendering costs about a second per
     pair on a CPU.
     """
@@ -285,7 +286,7 @@ class SyntheticPairs(Dataset):
                  noise: bool = True, with_gt: bool = False,
                  cache_dir: str | Path | None = None) -> None:
         try:
-            from training.synth import check_training_seeds, render_pair
+            from training.synth import GENERATOR_VERSION, check_training_seeds, render_pair
         except ImportError as exc:
             raise DatasetError(f"synthetic dataset needs training.synth.render_pair ({exc})"
                                ) from None
@@ -303,7 +304,8 @@ class SyntheticPairs(Dataset):
         self.noise = bool(noise)
         self.with_gt = with_gt
         self.has_semantics = True
-        self.cache_dir = Path(cache_dir) if cache_dir else None
+        # one sub-directory per generator version: a changed renderer never reuses old pairs
+        self.cache_dir = Path(cache_dir) / GENERATOR_VERSION if cache_dir else None
         if self.cache_dir is not None:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.name = f"synthetic[{seed_offset}:{seed_offset + num_pairs}]"
