@@ -85,20 +85,38 @@ def _read_mono(path: Path) -> np.ndarray:
     return arr
 
 
-def evaluate(layout: FlowBenchmarkLayout, fn: FlowFn, limit: int | None = None) -> dict:
-    """Run `fn` over the benchmark pairs and aggregate the KITTI metrics (per image)."""
+SEMANTICS = ("true", "shuffled", "blank")
+
+
+def evaluate(layout: FlowBenchmarkLayout, fn: FlowFn, limit: int | None = None,
+             semantics: str = "true") -> dict:
+    """Run `fn` over the benchmark pairs and aggregate the KITTI metrics (per image).
+
+    `semantics` is what the method is given as label maps: the pair's own ("true"), those
+    of the next pair ("shuffled": real-looking maps that do not match the images), or
+    all-ignore maps ("blank", 255 everywhere). Per-class metrics always use the true map.
+    """
     results, seconds = [], []
-    ids = layout.pair_ids()[:limit]
-    for pid in ids:
+    all_ids = layout.pair_ids()
+    ids = all_ids[:limit]
+    for n, pid in enumerate(ids):
         img1 = _read_rgb(layout.image_path(pid, 10))
         img2 = _read_rgb(layout.image_path(pid, 11))
         s1 = _read_mono(layout.semantic_path(pid, 10))
         s2 = _read_mono(layout.semantic_path(pid, 11))
+        given = (s1, s2)
+        if semantics == "shuffled":
+            other = all_ids[(n + 1) % len(all_ids)]
+            given = tuple(cv2.resize(_read_mono(layout.semantic_path(other, f)),
+                                     s1.shape[::-1], interpolation=cv2.INTER_NEAREST)
+                          for f in (10, 11))
+        elif semantics == "blank":
+            given = (np.full_like(s1, 255), np.full_like(s2, 255))
         gt, valid = flow_io.read_flow(layout.flow_occ_path(pid))
         _, noc = flow_io.read_flow(layout.flow_noc_path(pid))
         obj = _read_mono(layout.obj_map_path(pid))
         t0 = time.perf_counter()
-        pred = fn(img1, img2, s1, s2)
+        pred = fn(img1, img2, *given)
         seconds.append(time.perf_counter() - t0)
         results.append(metrics.evaluate_pair(pred, gt, valid, noc, obj, s1))
     summary = metrics.aggregate(results)
@@ -214,6 +232,10 @@ def main() -> int:
     parser.add_argument("--input-sizes", default="",
                         help="network sizes to evaluate, e.g. 256x832,128x384 (default: the "
                              "estimator's default)")
+    parser.add_argument("--semantics", default="true",
+                        help="label maps given to the models: comma list of true, shuffled "
+                             "(another pair's), blank (all ignore); tests how much a trained "
+                             "model relies on its semantic input")
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, help="write the full JSON report here")
@@ -229,16 +251,20 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
     layout = FlowBenchmarkLayout(args.bench)
-    methods: dict[str, FlowFn] = {}
+    sem_modes = args.semantics.split(",")
+    if any(m not in SEMANTICS for m in sem_modes):
+        parser.error(f"--semantics: choose from {', '.join(SEMANTICS)}")
+    methods: dict[str, tuple[FlowFn, str]] = {}
     for m in args.methods.split(","):
         if m == "zero":
-            methods["zero flow"] = zero
+            methods["zero flow"] = (zero, "true")
         elif m == "dis_fast":
-            methods["OpenCV DIS (fast)"] = dis_method(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+            methods["OpenCV DIS (fast)"] = (dis_method(cv2.DISOPTICAL_FLOW_PRESET_FAST), "true")
         elif m == "dis_medium":
-            methods["OpenCV DIS (medium)"] = dis_method(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+            methods["OpenCV DIS (medium)"] = (dis_method(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM),
+                                              "true")
         elif m == "farneback":
-            methods["OpenCV Farneback"] = farneback
+            methods["OpenCV Farneback"] = (farneback, "true")
         elif m == "model":
             ckpts = [c.split("=", 1) for c in args.checkpoint] or [("SemARFlow (bundled)", None)]
             sizes = [tuple(int(v) for v in t.split("x")) for t in args.input_sizes.split(",") if t]
@@ -246,12 +272,15 @@ def main() -> int:
                 for size in sizes or [None]:
                     tag = f" @{size[0]}x{size[1]}" if size else ""
                     for prec in args.precisions.split(","):
-                        methods[f"{name}{tag} {prec}"] = model_method(path, prec, size)
+                        fn = model_method(path, prec, size)
+                        for sem in sem_modes:
+                            label = "" if sem == "true" else f" sem={sem}"
+                            methods[f"{name}{tag} {prec}{label}"] = (fn, sem)
         else:
             raise SystemExit(f"error: unknown method {m!r}")
     rows = {}
-    for name, fn in methods.items():
-        rows[name] = evaluate(layout, fn, args.limit)
+    for name, (fn, sem) in methods.items():
+        rows[name] = evaluate(layout, fn, args.limit, sem)
         print(f"{name}: EPE_all {rows[name]['EPE_all']:.3f}  Fl_all {rows[name]['Fl_all']:.2f}",
               flush=True)
     print()
