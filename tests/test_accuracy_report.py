@@ -56,3 +56,29 @@ def test_bad_reports_and_compare_names_are_clear_errors(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
     proc = _run()
     assert proc.returncode == 2 and "BENCH_DIR" in proc.stderr
+
+
+def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
+    """A real (tiny) benchmark: rows per method and semantic mode, per-pair numbers kept;
+    a semantic model given other maps (shuffled / blank) computes a different flow."""
+    from node_helpers import make_checkpoint
+
+    from semarflow_ros.cli import main
+
+    bench = tmp_path / "bench"
+    assert main(["synth", str(bench), "--pairs", "2", "--size", "64x128", "--no-progress"]) == 0
+    ckpt = make_checkpoint(tmp_path / "final.pt", "final")
+    out = tmp_path / "report.json"
+    proc = _run(str(bench), "--methods", "zero,model", "--checkpoint", f"m={ckpt}",
+                "--precisions", "fp32", "--input-sizes", "64x128",
+                "--semantics", "true,shuffled,blank", "--threads", "1", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(out.read_text())["results"]
+    assert set(rows) == {"zero flow", "m @64x128 fp32", "m @64x128 fp32 sem=shuffled",
+                         "m @64x128 fp32 sem=blank"}
+    assert all(len(r["per_pair"]) == 2 for r in rows.values())
+    true, shuffled, blank = (rows[k]["EPE_all"] for k in ("m @64x128 fp32",
+                                                          "m @64x128 fp32 sem=shuffled",
+                                                          "m @64x128 fp32 sem=blank"))
+    assert true != shuffled and true != blank
+    assert _run(str(bench), "--semantics", "wrong").returncode == 2
