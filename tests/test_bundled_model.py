@@ -32,3 +32,27 @@ def test_default_estimator_uses_the_bundled_model():
     flow = est.estimate(img, img, sem, sem).forward
     assert flow.shape == (60, 180, 2) and flow.dtype == np.float32
     assert np.isfinite(flow).all()
+
+
+def test_bundled_model_estimates_real_motion_on_unseen_scenes():
+    """On synth-val scenes (never trained on) the bundled model's flow is far closer to the
+    ground truth than zero flow, and the model uses its semantic input: the same frames
+    with another scene's label maps give a worse flow. Random or broken weights fail."""
+    from semarflow_core.metrics import evaluate_pair
+    from training.synth import render_pair
+
+    est = FlowEstimator(device="cpu", input_size=(128, 384))
+    epe = {"model": [], "zero": [], "wrong_semantics": []}
+    scenes = [render_pair(1_000_000 + k, size=(128, 384), noise=False) for k in range(3)]
+    for k, d in enumerate(scenes):
+        other = scenes[(k + 1) % len(scenes)]
+        gt, valid = d["flow_occ"], d["valid_occ"]
+        flows = {"model": est.estimate(d["image1"], d["image2"], d["sem1"], d["sem2"]).forward,
+                 "zero": np.zeros_like(gt),
+                 "wrong_semantics": est.estimate(d["image1"], d["image2"], other["sem1"],
+                                                 other["sem2"]).forward}
+        for name, flow in flows.items():
+            epe[name].append(evaluate_pair(flow, gt, valid)["EPE_all"])
+    mean = {k: float(np.mean(v)) for k, v in epe.items()}
+    assert mean["model"] < 0.9 * mean["zero"], mean
+    assert mean["wrong_semantics"] > 1.05 * mean["model"], mean
