@@ -159,7 +159,8 @@ def plot(chain: dict[str, Any], fit: dict[str, Any], dis: float | None, out: Pat
                  label=f"fit {pf['e_inf']:.1f} + {pf['b']:.0f} n^-{pf['c']:.2f}")
     if dis is not None:
         ax2.axhline(dis, color="C2", lw=1.2, label=f"OpenCV DIS medium ({dis:.2f})")
-    ax2.set_xscale("symlog", linthresh=500)
+    ax2.set_xscale("log")
+    ax2.set_xlim(left=max(1.0, float(va[:, 0].min()) * 0.8))
     ax2.set(xlabel="iteration", ylabel="EPE-all (px, validation size)",
             title="validation (16 synth-val pairs) and projection")
     ax2.legend(fontsize=8)
