@@ -12,10 +12,10 @@
     precision: "fp32"
     # Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached) (read-only)
     engine: "torch"
-    # Network input height in px (multiple of 64) (read-only)
-    input_height: 256
-    # Network input width in px (multiple of 64) (read-only)
-    input_width: 832
+    # Network input height in px (multiple of 64); 0 = the model's recommended size (read-only)
+    input_height: 0
+    # Network input width in px (multiple of 64); 0 = the model's recommended size (read-only)
+    input_width: 0
     # Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore
     semantic_format: "trainid"
     # Max stamp difference (s) between an image and its semantic map

@@ -61,6 +61,20 @@ def check_precision(precision: str, device: str) -> str:
     return precision
 
 
+DEFAULT_INPUT_SIZE = (256, 832)  # the paper's KITTI network size
+
+
+def recommended_input_size(ckpt: Checkpoint) -> tuple[int, int]:
+    """The network size a checkpoint is best run at: its metadata's `input_size` (written
+    by `training.ship_model`; the bundled model was trained and scores best at 128 x 384),
+    else the paper's 256 x 832."""
+    size = ckpt.metadata.get("input_size") if isinstance(ckpt.metadata, dict) else None
+    try:
+        return check_input_size(tuple(size)) if size else DEFAULT_INPUT_SIZE
+    except (InputError, TypeError):
+        return DEFAULT_INPUT_SIZE
+
+
 def check_input_size(size: tuple[int, int]) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in size)
@@ -140,14 +154,15 @@ class FlowEstimator:
 
     checkpoint: path, a loaded `Checkpoint`, or None for DEFAULT_CHECKPOINT.
     device: auto | cpu | cuda; precision: fp32 | bf16 | fp16 (fp16 on CUDA only);
-    input_size: network (height, width), multiples of 64; label_format: trainid | labelid.
+    input_size: network (height, width), multiples of 64, or None for the checkpoint's
+    `recommended_input_size`; label_format: trainid | labelid.
     engine: torch, or onnxruntime (CPU, fp32; the model is exported once to ONNX and
     cached, see `onnx_cache_dir`). compile: torch engine through `torch.compile` (the
     first `estimate` call compiles; worth it for long-running nodes).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
-                 precision: str = "fp32", input_size: tuple[int, int] = (256, 832),
+                 precision: str = "fp32", input_size: tuple[int, int] | None = None,
                  label_format: str = "trainid", engine: str = "torch",
                  compile: bool = False) -> None:
         if engine not in ENGINES:
@@ -160,7 +175,8 @@ class FlowEstimator:
         self.precision = check_precision(precision, self.device)
         if engine == "onnxruntime" and (self.device != "cpu" or self.precision != "fp32"):
             raise InputError("engine onnxruntime runs on the CPU in fp32 only")
-        self.input_size = check_input_size(input_size)
+        if input_size is not None:
+            input_size = check_input_size(input_size)
         if label_format not in LABEL_FORMATS:
             raise InputError(f"label_format must be trainid or labelid, got {label_format!r}")
         self.label_format = label_format
@@ -173,6 +189,7 @@ class FlowEstimator:
             checkpoint = DEFAULT_CHECKPOINT
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         self.checkpoint = ckpt
+        self.input_size = input_size or recommended_input_size(ckpt)
         self.config = ckpt.config
         self.dtype = DTYPES[self.precision]
         self.model: SemARFlow | None = None

@@ -42,7 +42,8 @@ SemARFlow ROS 2 node: subscribes `image` (+ `semantic`), publishes `flow` (32FC2
 
 examples:
   flow_node --ros-args -r image:=/camera/image_raw -r semantic:=/camera/semantic
-  flow_node --ros-args -r __ns:=/front -p input_width:=1216 -p publish_occlusion:=true
+  flow_node --ros-args -r __ns:=/front -p input_height:=384 -p input_width:=1216
+  flow_node --ros-args -p publish_occlusion:=true
   flow_node --ros-args --params-file config/flow_node.yaml
 
 parameters (set with -p NAME:=VALUE):
@@ -136,7 +137,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             try:
                 self.estimator = FlowEstimator(
                     checkpoint=v["checkpoint"] or None, device=v["device"],
-                    precision=v["precision"], input_size=(v["input_height"], v["input_width"]),
+                    precision=v["precision"], input_size=node_params.network_size(v),
                     label_format="trainid", engine=v["engine"])
             except SemarflowError as exc:
                 raise NodeConfigError(f"cannot load the model: {exc}") from None
@@ -177,13 +178,13 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             self.create_timer(1.0, self._publish_diagnostics)
             self.get_logger().info(
                 f"ready: model on {self.estimator.device} ({self.estimator.precision}), "
-                f"network input {v['input_height']}x{v['input_width']}, "
+                f"network input {self.estimator.input_size[0]}x{self.estimator.input_size[1]}, "
                 + ("image + semantic input" if self.uses_semantics
                    else "image only (checkpoint takes no semantics; boundaries ungated)"))
 
         def _warm_up(self) -> None:
             """One inference at the network size, so the first real frame is not slow."""
-            h, w = self.values["input_height"], self.values["input_width"]
+            h, w = self.estimator.input_size
             img = np.zeros((h, w, 3), np.uint8)
             lab = np.zeros((h, w), np.uint8) if self.uses_semantics else None
             self.estimator.estimate(img, img, lab, lab)
@@ -344,7 +345,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 "device": str(self.estimator.device),
                 "precision": str(self.estimator.precision),
                 "engine": str(self.estimator.engine),
-                "input_size": f"{self.values['input_height']}x{self.values['input_width']}",
+                "input_size": "{}x{}".format(*self.estimator.input_size),
                 "uses_semantics": str(self.uses_semantics).lower(),
                 "pending_images": str(self.sync.pending("image")),
                 "pending_semantics": str(self.sync.pending("semantic")),

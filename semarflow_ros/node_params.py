@@ -46,10 +46,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("engine", "torch",
               "Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached)",
               choices=ENGINES, read_only=True),
-    ParamSpec("input_height", 256, "Network input height in px (multiple of 64)",
-              lo=64, hi=2048, step=64, read_only=True),
-    ParamSpec("input_width", 832, "Network input width in px (multiple of 64)",
-              lo=64, hi=4096, step=64, read_only=True),
+    ParamSpec("input_height", 0,
+              "Network input height in px (multiple of 64); 0 = the model's recommended size",
+              lo=0, hi=2048, step=64, read_only=True),
+    ParamSpec("input_width", 0,
+              "Network input width in px (multiple of 64); 0 = the model's recommended size",
+              lo=0, hi=4096, step=64, read_only=True),
     ParamSpec("semantic_format", "trainid",
               "Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore",
               choices=SEMANTIC_FORMATS),
@@ -125,7 +127,18 @@ def check(name: str, value: Any) -> str | None:
 
 def check_all(values: dict[str, Any]) -> list[str]:
     """Every problem of a full parameter set (empty list = valid)."""
-    return [r for name, v in values.items() if (r := check(name, v)) is not None]
+    problems = [r for name, v in values.items() if (r := check(name, v)) is not None]
+    h, w = values.get("input_height"), values.get("input_width")
+    if isinstance(h, int) and isinstance(w, int) and (h == 0) != (w == 0):
+        problems.append(f"input_height and input_width must both be 0 (the model's size) "
+                        f"or both set, got {h}x{w}")
+    return problems
+
+
+def network_size(values: dict[str, Any]) -> tuple[int, int] | None:
+    """(height, width) of a validated parameter set; None = the model's recommended size."""
+    h, w = int(values["input_height"]), int(values["input_width"])
+    return None if h == 0 and w == 0 else (h, w)
 
 
 def boundary_settings(values: dict[str, Any]) -> BoundarySettings:

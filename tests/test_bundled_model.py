@@ -23,6 +23,12 @@ def test_bundled_checkpoint_is_the_final_variant_with_provenance():
         assert key in val
 
 
+def test_bundled_model_runs_at_its_recommended_size_by_default():
+    meta = load_checkpoint(DEFAULT_CHECKPOINT).metadata
+    assert FlowEstimator(device="cpu").input_size == tuple(meta["input_size"]) == (128, 384)
+    assert FlowEstimator(device="cpu", input_size=(256, 832)).input_size == (256, 832)
+
+
 def test_default_estimator_uses_the_bundled_model():
     est = FlowEstimator(device="cpu", input_size=(64, 192))
     assert est.uses_semantics
@@ -54,5 +60,5 @@ def test_bundled_model_estimates_real_motion_on_unseen_scenes():
         for name, flow in flows.items():
             epe[name].append(evaluate_pair(flow, gt, valid)["EPE_all"])
     mean = {k: float(np.mean(v)) for k, v in epe.items()}
-    assert mean["model"] < 0.9 * mean["zero"], mean
-    assert mean["wrong_semantics"] > 1.05 * mean["model"], mean
+    assert mean["model"] < 0.85 * mean["zero"], mean
+    assert mean["wrong_semantics"] > 1.15 * mean["model"], mean

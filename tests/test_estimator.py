@@ -181,3 +181,17 @@ def test_compile_option_wraps_model_lazily(ckpt_path):
     with pytest.raises(InputError, match="torch engine only"):
         FlowEstimator(ckpt_path, device="cpu", input_size=NET, compile=True,
                       engine="onnxruntime")
+
+
+def test_input_size_defaults_to_the_checkpoints_recommendation(ckpt_path, tmp_path):
+    from semarflow_core.checkpoint import load_checkpoint
+
+    assert FlowEstimator(ckpt_path, device="cpu").input_size == (256, 832)  # no metadata
+    ck = load_checkpoint(ckpt_path)
+    for meta, want in (({"input_size": [128, 384]}, (128, 384)),
+                       ({"input_size": [100, 384]}, (256, 832)),  # invalid: ignored
+                       ({"input_size": "big"}, (256, 832))):
+        path = tmp_path / "m.pt"
+        save_checkpoint(path, ck.config, ck.state_dict, meta)
+        assert FlowEstimator(path, device="cpu").input_size == want
+        assert FlowEstimator(path, device="cpu", input_size=(64, 128)).input_size == (64, 128)

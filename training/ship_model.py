@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,9 @@ def main() -> int:
                         help="JSON written by benchmarks/accuracy_synth_val.py --out")
     parser.add_argument("--method", help="row of the report holding this model's numbers")
     parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--input-size", metavar="HxW",
+                        help="network size FlowEstimator and the node use by default for this "
+                             "model (default: the '@HxW' of --method, else the training size)")
     args = parser.parse_args()
 
     phases = [_phase(r) for r in args.runs]
@@ -49,11 +53,15 @@ def main() -> int:
     report = json.loads(args.report.read_text())
     rows = report["results"]
     method = args.method or next(k for k in rows if k.startswith("SemARFlow"))
+    size_text = args.input_size or (re.search(r"@(\d+x\d+)", method) or [None, None])[1]
+    input_size = ([int(v) for v in size_text.split("x")] if size_text
+                  else list(phases[-1]["config"]["data"]["size"]))
     metadata = {
         "name": "semarflow_synth",
         "trained_on": "procedural street scenes (training.synth), unsupervised",
         "iterations": sum(p["iterations"] for p in phases),
         "image_size": phases[-1]["config"]["data"]["size"],
+        "input_size": input_size,
         "phases": phases,
         "synth_val": {"method": method, "pairs": report["pairs"], "machine": report["machine"],
                       **{k: v for k, v in rows[method].items()

@@ -22,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", type=Path, help="output .onnx file")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="checkpoint (default: the bundled model)")
-    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
-                        help="network input size, multiples of 64 (default 256x832)")
+    parser.add_argument("--size", type=network_size_arg, default=None, metavar="HxW",
+                        help="network input size, multiples of 64 (default: the model's "
+                             "recommended size; 256x832 unless its metadata says otherwise)")
     parser.add_argument("--no-check", action="store_true",
                         help="skip the ONNX Runtime vs PyTorch comparison")
 
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"output must be a .onnx file, got {args.out}")
     from semarflow_core.checkpoint import load_checkpoint
     from semarflow_core.errors import CheckpointError
-    from semarflow_core.estimator import DEFAULT_CHECKPOINT
+    from semarflow_core.estimator import DEFAULT_CHECKPOINT, recommended_input_size
     from semarflow_core.fileutil import atomic_write
     from semarflow_core.model.export import export_onnx
 
@@ -69,14 +70,16 @@ def run(args: argparse.Namespace) -> int:
             raise CheckpointError(f"the default checkpoint {DEFAULT_CHECKPOINT} is not "
                                   "installed; pass --checkpoint")
         path = DEFAULT_CHECKPOINT
-    model = load_checkpoint(path).build_model()
+    ckpt = load_checkpoint(path)
+    size = args.size or recommended_input_size(ckpt)
+    model = ckpt.build_model()
     with atomic_write(args.out) as tmp:
-        export_onnx(model, tmp, args.size)
+        export_onnx(model, tmp, size)
         if not args.no_check:
-            diff = compare_with_torch(model, tmp, args.size)
+            diff = compare_with_torch(model, tmp, size)
             if diff > 0.01:
                 raise InputError(f"ONNX Runtime output differs from PyTorch by {diff:.4f} px "
                                  "(> 0.01); not writing the model")
     msg = "" if args.no_check else f"; ONNX Runtime vs PyTorch max diff {diff:.2e} px"
-    print(f"wrote {args.out} ({args.size[0]}x{args.size[1]}, {model.config.name}{msg})")
+    print(f"wrote {args.out} ({size[0]}x{size[1]}, {model.config.name}{msg})")
     return 0

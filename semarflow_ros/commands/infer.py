@@ -29,8 +29,9 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"],
                         help="fp16 needs CUDA; bf16 is fast on CPUs with AMX (default fp32)")
-    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
-                        help="network input size, multiples of 64 (default 256x832)")
+    parser.add_argument("--size", type=network_size_arg, default=None, metavar="HxW",
+                        help="network input size, multiples of 64 (default: the model's "
+                             "recommended size; 256x832 unless its metadata says otherwise)")
     parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"],
                         help="onnxruntime: CPU fp32 via a cached ONNX export (default torch)")
 
