@@ -50,7 +50,7 @@ BAD_STARTS = {  # parameter override -> text the error line must contain
     "boundary_classes:=[cars]": "boundary_classes",
     "checkpoint:=/nonexistent/model.pt": "cannot load the model",
     "engine:=tensorrt": "engine",
-    "input_height:=128": "both be 0",  # width left at 0 (the model's size)
+    "input_width:=0": "both be 0",  # height 64 from NET, width 0 = the model's: refused
 }
 
 
