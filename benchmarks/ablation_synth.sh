@@ -8,6 +8,10 @@ runs=${1:-runs/ablation}
 val=${2:-runs/synth-val}
 py=${PYTHON:-python}
 variants=(final enc baseline arflow)
+if [[ ! -d "$val" ]]; then  # checked first: the scoring comes after hours of training
+  echo "synth-val not found at $val: render it first (docs/synthetic_scenes.md)" >&2
+  exit 2
+fi
 for v in "${variants[@]}"; do
   out="$runs/$v"
   if [[ -f "$out/checkpoints/last.pt" ]]; then
@@ -16,10 +20,6 @@ for v in "${variants[@]}"; do
     semarflow train "training/configs/synth_ablation_$v.yaml" --out "$out"
   fi
 done
-if [[ ! -d "$val" ]]; then
-  echo "synth-val not found at $val: render it first (docs/synthetic_scenes.md)" >&2
-  exit 2
-fi
 ckpts=()
 for v in "${variants[@]}"; do ckpts+=(--checkpoint "$v=$runs/$v/checkpoints/last.pt"); done
 # scored at the training size (128 x 384) and in fp32: the ablation compares training

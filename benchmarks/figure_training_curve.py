@@ -107,6 +107,7 @@ def fit_projection(val: list[tuple[int, float, float]], census_start: int | None
 def dis_reference(phase: dict[str, Any]) -> float | None:
     """EPE-all of OpenCV DIS (medium) on the chain's validation set at its training size."""
     import cv2
+    from accuracy_synth_val import dis_method  # the same DIS set-up as the accuracy report
 
     from semarflow_core.metrics import aggregate, evaluate_pair
     from training.datasets import build_dataset
@@ -115,13 +116,12 @@ def dis_reference(phase: dict[str, Any]) -> float | None:
     if spec is None:
         return None
     ds = build_dataset(spec, phase["size"], validation=True)
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    dis = dis_method(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     per_pair = []
     for i in range(len(ds)):
         item = ds[i]
-        g1, g2 = (cv2.cvtColor(item[k].permute(1, 2, 0).numpy(), cv2.COLOR_RGB2GRAY)
-                  for k in ("img1", "img2"))
-        flow = dis.calc(g1, g2, None)
+        img1, img2 = (item[k].permute(1, 2, 0).numpy() for k in ("img1", "img2"))
+        flow = dis(img1, img2, None, None)
         gh, gw = item["flow"].shape[:2]
         if flow.shape[:2] != (gh, gw):
             sx, sy = gw / flow.shape[1], gh / flow.shape[0]
