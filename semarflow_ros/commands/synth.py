@@ -54,6 +54,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true",
                         help="replace an existing output written by this tool")
     parser.add_argument("--no-progress", action="store_true", help="no progress output")
+    dom = parser.add_argument_group(
+        "capture domain (with --bag; defaults = the camera and light the bundled model "
+        "was trained on, see docs/training.md)")
+    dom.add_argument("--focal-scale", type=float, default=1.0, metavar="F",
+                     help="focal length relative to the default 0.58 x width")
+    dom.add_argument("--camera-height", type=float, default=None, metavar="M",
+                     help="camera mounting height above the road in metres (default 1.65)")
+    dom.add_argument("--camera-pitch", type=float, default=0.0, metavar="DEG",
+                     help="extra nose-down camera pitch in degrees")
+    dom.add_argument("--color-cast", type=_gains, default=(1.0, 1.0, 1.0), metavar="R,G,B",
+                     help="per-channel sensor gains, e.g. 1.1,1.0,0.8")
+    dom.add_argument("--exposure", type=float, default=1.0, metavar="G",
+                     help="overall exposure gain")
+    dom.add_argument("--dusk", type=float, default=0.0, metavar="X",
+                     help="dusk light from 0 (the scene's daylight) to 1 (sun at the horizon)")
+
+
+def _gains(text: str) -> tuple[float, float, float]:
+    try:
+        gains = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        gains = ()
+    if len(gains) != 3:
+        raise argparse.ArgumentTypeError(f"expected three gains R,G,B, got {text!r}")
+    return gains
+
+
+def capture_domain(args: argparse.Namespace):
+    """The CaptureDomain the command-line options describe (training.synth.domain)."""
+    from training.synth import CAMERA_HEIGHT, CaptureDomain
+
+    height = CAMERA_HEIGHT if args.camera_height is None else args.camera_height
+    return CaptureDomain(focal_scale=args.focal_scale, camera_height=height,
+                         pitch_deg=args.camera_pitch, color_cast=args.color_cast,
+                         exposure=args.exposure, dusk=args.dusk)
 
 
 def _progress(enabled: bool, what: str):
@@ -70,26 +105,33 @@ def _progress(enabled: bool, what: str):
 
 
 def write_sequence_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise: bool,
-                       force: bool, progress) -> dict[str, int]:
+                       force: bool, progress, domain=None) -> dict[str, int]:
     """Render a `length`-frame drive from `seed` into a rosbag2 MCAP bag at `path`.
 
     Topics: /camera/image_raw (rgb8), /camera/semantic (mono8 trainIds),
     /camera/camera_info and /ground_truth/flow (32FC2, previous -> current; NaN where
     undefined). Used by `semarflow synth --bag` and by `semarflow demo`.
-    Returns the message count per topic.
+    `domain` (training.synth.CaptureDomain) changes camera and light; it is recorded in
+    the bag's metadata when not the default. Returns the message count per topic.
     """
+    import json
+
     import numpy as np
 
     from bags.io import BagWriter
     from training.synth import GENERATOR_VERSION, Intrinsics, render_sequence
 
     h, w = size
-    k = Intrinsics.kitti_like(h, w)
+    custom = domain is not None and not domain.is_default
+    k = domain.intrinsics(h, w) if custom else Intrinsics.kitti_like(h, w)
     frame_id = "camera"
     with BagWriter(path, "mcap", overwrite=force) as bag:
         bag.set_metadata("generator", GENERATOR_VERSION)
         bag.set_metadata("seed", str(seed))
-        for item in render_sequence(seed, length, size, noise=noise, with_flow=True):
+        if custom:
+            bag.set_metadata("capture_domain", json.dumps(domain.to_dict(), sort_keys=True))
+        for item in render_sequence(seed, length, size, noise=noise, with_flow=True,
+                                    domain=domain if custom else None):
             stamp = item["stamp_ns"]
             bag.write_image("/camera/image_raw", stamp, frame_id, item["image"], "rgb8")
             bag.write_camera_info("/camera/camera_info", stamp, frame_id, k.matrix(), w, h)
@@ -140,6 +182,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--length must be <= {MAX_SEQUENCE_FRAMES} (10 s at 10 Hz; the "
                          f"generated street is ~260 m long), got {length}")
     show = not args.no_progress
+    domain = capture_domain(args)
+    if not domain.is_default and args.bag is None:
+        raise InputError("the capture-domain options (--focal-scale, --camera-height, "
+                         "--camera-pitch, --color-cast, --exposure, --dusk) need --bag")
 
     if args.out_dir is not None:
         if args.sequences is not None:
@@ -172,6 +218,6 @@ def run(args: argparse.Namespace) -> int:
         if args.bag.exists() and not args.force:
             raise InputError(f"{args.bag}: exists already (pass --force to replace it)")
         counts = write_sequence_bag(args.bag, seed, length, size, args.noise == "on", args.force,
-                            _progress(show, "frames"))
+                            _progress(show, "frames"), domain=domain)
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
     return 0

@@ -7,7 +7,7 @@ Cityscapes trainId, and the flow between frames follows from the known rigid mot
 
 Public API::
 
-    render_pair(seed, size=(256, 832), noise=True) -> dict   # one pair + ground truth
+    render_pair(seed, size=(256, 832), noise=True, domain=None) -> dict   # pair + truth
     render_sequence(seed, length, size, noise=False, with_flow=False) -> iterator of frames
     training_pairs(first_seed=0, size, noise=True) -> endless iterator of pairs
     write_benchmark(root, seeds, size), write_sequences(root, seeds, length, size)
@@ -32,13 +32,15 @@ from .api import (
     training_pairs,
 )
 from .camera import CAMERA_HEIGHT, CameraPose, Intrinsics
+from .domain import CaptureDomain
 from .layout import generate_scene
 from .writers import staged_output, write_benchmark, write_sequences
 
 __all__ = [
     "CAMERA_HEIGHT", "GENERATOR_VERSION", "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS",
     "SYNTH_VAL", "T0_NS",
-    "CameraPose", "Intrinsics", "SynthSplit", "check_training_seeds", "generate_scene",
+    "CameraPose", "CaptureDomain", "Intrinsics", "SynthSplit", "check_training_seeds",
+    "generate_scene",
     "render_pair", "render_sequence", "split_pairs", "staged_output", "training_pairs",
     "write_benchmark", "write_sequences",
 ]

@@ -11,6 +11,7 @@ import numpy as np
 from semarflow_core.errors import InputError
 
 from .camera import Intrinsics
+from .domain import CaptureDomain
 from .layout import generate_scene
 from .render import flow_between, render_frame, to_uint8
 from .scene import FRAME_DT, Scene
@@ -84,23 +85,29 @@ def _sensor(seed: int, n: int, noise: bool) -> list[tuple[float, float, np.rando
 
 def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = True,
                 scene: Scene | None = None, t0: float = 0.0,
-                supersample: bool = True) -> dict:
+                supersample: bool = True, domain: CaptureDomain | None = None) -> dict:
     """One frame pair (t0 -> t0 + 0.1 s) of the scene of `seed`, with exact ground truth.
 
     Returns image1, image2 (H x W x 3 uint8 RGB), sem1, sem2 (H x W uint8 trainIds),
     flow_occ (H x W x 2 float32, frame 1 -> frame 2, 0 where invalid), valid_occ,
     valid_noc (H x W bool), obj_map (H x W uint8, > 0 = moving object) and meta (dict).
     `noise` adds an exposure change and Gaussian sensor noise (training); `scene`
-    overrides the generated scene (tests build special cases)."""
+    overrides the generated scene (tests build special cases); `domain` changes camera
+    and light (training.synth.domain; None = the default capture, unchanged output)."""
     h, w = check_size(size)
-    k = Intrinsics.kitti_like(h, w)
+    dom = domain if domain is not None and not domain.is_default else None
+    k = Intrinsics.kitti_like(h, w) if dom is None else dom.intrinsics(h, w)
     scn = generate_scene(seed) if scene is None else scene
+    if dom is not None:
+        scn = dom.apply_scene(scn)
     f1 = render_frame(scn, t0, k, supersample)
     f2 = render_frame(scn, t0 + FRAME_DT, k, supersample)
     gt = flow_between(f1, f2, k)
     (g1, s1, rng), (g2, s2, _) = _sensor(seed, 2, noise)
-    return {
-        "image1": to_uint8(f1.rgb, g1, s1, rng), "image2": to_uint8(f2.rgb, g2, s2, rng),
+    rgb1, rgb2 = (f1.rgb, f2.rgb) if dom is None else (dom.apply_color(f1.rgb),
+                                                        dom.apply_color(f2.rgb))
+    out = {
+        "image1": to_uint8(rgb1, g1, s1, rng), "image2": to_uint8(rgb2, g2, s2, rng),
         "sem1": f1.semantic, "sem2": f2.semantic, "flow_occ": gt["flow"],
         "valid_occ": gt["valid_occ"], "valid_noc": gt["valid_noc"], "obj_map": gt["obj_map"],
         "meta": {"seed": int(seed), "t0": t0, "intrinsics": k.to_dict(),
@@ -109,29 +116,37 @@ def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = Tru
                  "moving_objects": int(sum(o.motion.moving for o in scn.objects)),
                  "exposure_gain": [g1, g2], "noise_sigma": [s1, s2]},
     }
+    if dom is not None:
+        out["meta"]["domain"] = dom.to_dict()
+    return out
 
 
 def render_sequence(seed: int, length: int, size: tuple[int, int] = (256, 832),
                     noise: bool = False, with_flow: bool = False,
-                    scene: Scene | None = None) -> Iterator[dict]:
+                    scene: Scene | None = None,
+                    domain: CaptureDomain | None = None) -> Iterator[dict]:
     """Frames 0..length-1 (10 Hz) of the scene of `seed`.
 
     Yields dicts with index, stamp_ns, image (uint8 RGB), semantic (uint8 trainIds) and,
     with `with_flow`, for frames > 0: flow (previous -> current, float32), valid_occ,
-    valid_noc, obj_map."""
+    valid_noc, obj_map. `domain` as in `render_pair`."""
     if not 1 <= length <= MAX_SEQUENCE_FRAMES:
         raise InputError(f"sequence length must be 1..{MAX_SEQUENCE_FRAMES} frames (the "
                          f"generated street is ~260 m long), got {length}")
     h, w = check_size(size)
-    k = Intrinsics.kitti_like(h, w)
+    dom = domain if domain is not None and not domain.is_default else None
+    k = Intrinsics.kitti_like(h, w) if dom is None else dom.intrinsics(h, w)
     scn = generate_scene(seed) if scene is None else scene
+    if dom is not None:
+        scn = dom.apply_scene(scn)
     sensor = _sensor(seed, length, noise)
     prev = None
     for i in range(length):
         f = render_frame(scn, i * FRAME_DT, k)
         gain, sigma, rng = sensor[i]
+        rgb = f.rgb if dom is None else dom.apply_color(f.rgb)
         item = {"index": i, "stamp_ns": T0_NS + i * 100_000_000,
-                "image": to_uint8(f.rgb, gain, sigma, rng), "semantic": f.semantic,
+                "image": to_uint8(rgb, gain, sigma, rng), "semantic": f.semantic,
                 "pose": f.pose.to_dict()}
         if with_flow and prev is not None:
             gt = flow_between(prev, f, k)
