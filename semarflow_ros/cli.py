@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bag2dataset": ("bag2dataset", "Convert bags into the sequence layout training reads"),
     "synth": ("synth", "Render procedural driving scenes with exact ground-truth flow"),
     "train": ("train", "Train a SemARFlow model (unsupervised) from a YAML config"),
+    "adapt": ("adapt", "Fine-tune the model on your own bags without labels"),
     "bench": ("bench", "Measure inference latency, frames per second and memory"),
     "export-onnx": ("export_onnx", "Export a checkpoint to an ONNX model"),
     "import-official": ("import_official", "Convert a released SemARFlow checkpoint"),

@@ -1,0 +1,184 @@
+"""Adapt the model to your own camera without labels: bags in, a better checkpoint out.
+
+  semarflow adapt drive1.mcap drive2.mcap drive3.mcap --out runs/my_camera
+  semarflow adapt drive*.mcap --out runs/my_camera --val-bag heldout.mcap --max-iters 600
+
+1. converts the bags like `semarflow bag2dataset` into RUN/data/train and RUN/data/val
+   (held-out bags: --val-bag, else a share of the bags; resumable);
+2. fine-tunes the bundled model (or --checkpoint) with the paper's unsupervised passes
+   (census loss + forward-backward occlusion, AR pass, semantic augmentation), recipe
+   training/configs/adapt.yaml, bf16 on CPUs with AMX and on CUDA, with a progress bar
+   and TensorBoard logs in RUN/tb;
+3. validates without ground truth on the held-out bags (census error of the warped second
+   frame on pixels passing the forward-backward check, and the passing fraction; EPE / Fl
+   beside where a bag has /ground_truth/flow) and keeps the best as
+   RUN/checkpoints/best.pt, which `flow_node` (parameter checkpoint) and `infer` load.
+Running the same command again continues the run; a finished run says so. See
+docs/training.md, "Adapting to your camera".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import training
+from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
+
+HELP = "Fine-tune the model on your own bags without labels (validated without ground truth)"
+RECIPE = Path(training.__file__).resolve().parent / "configs" / "adapt.yaml"
+RUN_MARKER = "adapt.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bags", nargs="+", type=Path, metavar="BAG",
+                        help="recordings of your camera (rosbag2 directory / MCAP, ROS 1 .bag)")
+    parser.add_argument("--out", type=Path, required=True, metavar="RUN",
+                        help="run directory (data, logs, checkpoints); rerun to continue")
+    parser.add_argument("--val-bag", dest="val_bags", type=Path, action="append", default=[],
+                        metavar="BAG", help="held-out bag for validation (repeatable; "
+                        "default: a share of BAGs, see --val-fraction)")
+    parser.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
+                        help="share of BAGs held out for validation without --val-bag")
+    parser.add_argument("--image-topic", default="/camera/image_raw")
+    parser.add_argument("--semantic-topic", default="/camera/semantic")
+    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
+                        help="label ids in the semantic topic (Cityscapes trainIds or labelIds)")
+    parser.add_argument("--gt-topic", default="/ground_truth/flow",
+                        help="ground-truth flow topic of held-out bags, logged beside when present")
+    parser.add_argument("--stride", type=int, default=1, metavar="K",
+                        help="keep every K-th synchronized frame")
+    parser.add_argument("--min-flow-px", type=float, default=0.0, metavar="X",
+                        help="drop frames with mean motion below X px from the last kept one")
+    parser.add_argument("--sync-tolerance", type=float, default=DEFAULT_SYNC_TOLERANCE_S,
+                        metavar="S",
+                        help="largest image/semantic stamp difference paired (seconds)")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="start from this checkpoint (default: the bundled model)")
+    parser.add_argument("--config", type=Path, default=RECIPE,
+                        help="training recipe (default training/configs/adapt.yaml)")
+    parser.add_argument("--device", default=None, help="auto, cpu, cuda, cuda:N (run.device)")
+    parser.add_argument("--max-iters", type=int, default=None,
+                        help="stop after this many iterations (the schedule still follows "
+                             "optim.iters; change that with --set optim.iters=N)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="override a recipe key (YAML value); "
+                        "repeatable, e.g. --set optim.iters=600")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _marker_data(args: argparse.Namespace) -> dict[str, Any]:
+    """What identifies an adapt run: the bags and how they are read."""
+    return {"bags": [str(b.resolve()) for b in args.bags],
+            "val_bags": [str(b.resolve()) for b in args.val_bags],
+            "val_fraction": args.val_fraction, "image_topic": args.image_topic,
+            "semantic_topic": args.semantic_topic, "semantic_format": args.semantic_format,
+            "stride": args.stride, "min_flow_px": args.min_flow_px}
+
+
+def _claim_run_dir(run: Path, marker: dict[str, Any]) -> None:
+    """Make `run` an adapt run of these bags, or check it already is one; never writes
+    into a directory that holds anything else."""
+    from semarflow_core.dataset_layout import write_json
+    from semarflow_core.errors import InputError
+
+    path = run / RUN_MARKER
+    if path.is_file():
+        try:
+            previous = json.loads(path.read_text())
+        except (OSError, ValueError):
+            previous = None
+        if previous != marker:
+            raise InputError(f"{run}: an adapt run of other bags or options; give the same "
+                             "bags and options to continue it, or a new --out")
+        return
+    if run.exists() and (not run.is_dir() or any(run.iterdir())):
+        raise InputError(f"{run}: exists and is not an adapt run directory (no {RUN_MARKER});"
+                         " give a new --out")
+    run.mkdir(parents=True, exist_ok=True)
+    write_json(path, marker)
+
+
+def _finished_iteration(run: Path) -> int | None:
+    """Iteration of the run's last checkpoint, or None before the first one."""
+    from semarflow_core.checkpoint import load_checkpoint
+
+    last = run / "checkpoints" / "last.pt"
+    if not (run / "checkpoints" / "state_rank0.pt").is_file() or not last.is_file():
+        return None
+    return int(load_checkpoint(last).metadata.get("iteration", 0))
+
+
+def run(args: argparse.Namespace) -> int:
+    from bags.to_dataset import ConvertOptions
+    from semarflow_core.errors import InputError
+    from semarflow_core.estimator import DEFAULT_CHECKPOINT
+    from semarflow_ros.adapt_data import prepare
+    from training.config import load_config
+    from training.trainer import run_training
+
+    if args.max_iters is not None and args.max_iters < 0:
+        raise InputError("--max-iters must be >= 0")
+    if not 0.0 <= args.val_fraction < 1.0:
+        raise InputError(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
+    ckpt = (args.checkpoint or DEFAULT_CHECKPOINT).resolve()
+    if not ckpt.is_file():
+        raise InputError(f"{ckpt}: checkpoint not found")
+    if not args.config.is_file():
+        raise InputError(f"{args.config}: recipe not found")
+    run_dir = args.out
+    _claim_run_dir(run_dir, _marker_data(args))
+
+    opts = ConvertOptions(image_topic=args.image_topic, semantic_topic=args.semantic_topic,
+                          semantic_format=args.semantic_format, stride=args.stride,
+                          min_flow_px=args.min_flow_px, sync_tolerance_s=args.sync_tolerance)
+    data = prepare(args.bags, run_dir, opts, val_bags=args.val_bags,
+                   val_fraction=args.val_fraction, gt_topic=args.gt_topic,
+                   progress=not args.no_progress)
+    for line in data.lines:
+        print(line)
+
+    overrides = list(args.overrides)
+    if args.device:
+        overrides.append(f"run.device={args.device}")
+    if args.no_progress:
+        overrides.append("run.progress=false")
+    done = _finished_iteration(run_dir)
+    if done is None:  # a fresh run (or one stopped before its first checkpoint)
+        paths = [f"model.init={ckpt}", f"data.stages.0.dataset.root={data.train_root.resolve()}",
+                 f"data.val.0.root={data.val_root.resolve()}"]
+        cfg = load_config(args.config, paths + overrides)
+        target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
+        print(f"adapting {ckpt.name} on {len(data.train_bags)} bag(s), validating on "
+              f"{len(data.val_bags)}: {target} iterations into {run_dir}")
+        result = run_training(cfg, out=run_dir, max_iters=args.max_iters)
+    else:
+        cfg = load_config(run_dir / "config.yaml", overrides)
+        target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
+        if done >= target:
+            print(f"{run_dir}: finished at iteration {done} of {target}; nothing to do "
+                  f"(continue with --max-iters N or --set optim.iters=N). "
+                  f"Model: {run_dir / 'checkpoints' / 'best.pt'}")
+            return 0
+        print(f"{run_dir}: continuing at iteration {done} of {target}")
+        result = run_training(None, resume=run_dir, max_iters=args.max_iters,
+                              overrides=overrides)
+    _report(run_dir, result, cfg)
+    return 0
+
+
+def _report(run_dir: Path, result: dict[str, Any], cfg: dict[str, Any]) -> None:
+    from semarflow_core.checkpoint import load_checkpoint
+
+    best = run_dir / "checkpoints" / "best.pt"
+    val = result["validation"]
+    shown = " ".join(f"{k}={v:.4g}" for k, v in val.items()
+                     if k.endswith(("census_fb", "fb_pass", "EPE_all", "Fl_all")))
+    print(f"run {run_dir}: {result['iteration']} iterations {shown}".rstrip())
+    if best.is_file():
+        meta = load_checkpoint(best).metadata
+        picked = ", ".join(f"{k}={v:.4g}" for k, v in meta.get("best", {}).items())
+        print(f"best.pt: iteration {meta.get('iteration')} ({picked}); run it with\n"
+              f"  semarflow node --ros-args -p checkpoint:={best.resolve()}")

@@ -1,0 +1,47 @@
+# Adapt a trained model to your own camera without labels (`semarflow adapt`, see
+# docs/training.md "Adapting to your camera"). Fine-tunes the bundled model (model.init)
+# on converted bags with the paper's unsupervised passes from the first iteration: census
+# loss with forward-backward occlusion, the AR pass and semantic augmentation. Validation
+# needs no ground truth: the census error of the warped second frame on pixels passing the
+# forward-backward check (training/nogt_validation.py) on held-out bags picks best.pt.
+#
+# `semarflow adapt BAG ... --out RUN` fills in the paths below (RUN/data/train,
+# RUN/data/val, the checkpoint); to run the same recipe with `semarflow train`, point them
+# at sequences written by `semarflow bag2dataset`:
+#   semarflow train training/configs/adapt.yaml --out runs/adapt \
+#     --set data.stages.0.dataset.root=DATA_TRAIN --set data.val.0.root=DATA_VAL
+# Constant learning rate after a short warm-up, so every checkpoint along the way is a
+# usable model (stop whenever the score stops improving); 300 iterations are about an hour
+# of a 2-core CPU in bf16 (docs/training.md); lengthen with --set optim.iters=N.
+base: base_kitti.yaml
+name: adapt
+seed: 0
+model: {variant: final, init: semarflow_core/weights/semarflow_synth.pt}
+data:
+  size: [128, 384]   # the bundled model's training size
+  workers: 1
+  stages:
+    - start: 0
+      dataset: {type: sequences, root: runs/adapt/data/train, split: all}
+  val:
+    - {name: own_val, type: sequences_nogt, root: runs/adapt/data/val, split: all}
+optim:
+  iters: 300
+  batch_size: 2
+  lr:
+    - {start: 0, type: constant, lr: 2.0e-5}
+    - {start: 10, type: constant, lr: 1.0e-4}
+loss:
+  stage1: 0
+  weights_before: {l1: 0.0, ssim: 0.0, census: 1.0}
+ar: {start: 0}
+sem_aug: {start: 0, cache_size: 16}
+run:
+  amp: bf16          # CPUs with AMX / AVX512-BF16 and CUDA; --set run.amp=none elsewhere
+  threads: 0
+  ckpt_every: 25
+  val_every: 25
+  val_max_pairs: 16
+  best_metric: census_fb
+  log_every: 5
+  image_every: 50
