@@ -165,8 +165,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"{run_dir}: continuing at iteration {done} of {target}")
         result = run_training(None, resume=run_dir, max_iters=args.max_iters,
                               overrides=overrides)
+    _stamp_input_size(run_dir, [int(v) for v in cfg["data"]["size"]])
     _report(run_dir, result, cfg)
     return 0
+
+
+def _stamp_input_size(run_dir: Path, size: list[int]) -> None:
+    """Record the training size as the checkpoints' `input_size`, the network size that
+    `flow_node`, `infer` and `replay` run a checkpoint at by default (the trainer's
+    metadata names it `image_size` only)."""
+    from semarflow_core.checkpoint import load_checkpoint, save_checkpoint
+
+    for name in ("best.pt", "last.pt"):
+        path = run_dir / "checkpoints" / name
+        if not path.is_file():
+            continue
+        ckpt = load_checkpoint(path)
+        if ckpt.metadata.get("input_size") != size:
+            save_checkpoint(path, ckpt.config, ckpt.state_dict,
+                            {**ckpt.metadata, "input_size": size})
 
 
 def _report(run_dir: Path, result: dict[str, Any], cfg: dict[str, Any]) -> None:
