@@ -23,6 +23,11 @@ INSTALL_REQUIRES = [
     "tensorboard>=2.16",
     "imageio>=2.34",
     "psutil>=5.9",
+    # the default CPU engine (docs/node.md, "Engines"): the model is exported to ONNX
+    # (torch.onnx with onnxscript) and compiled by OpenVINO
+    "openvino==2026.5.0",
+    "onnx>=1.16",
+    "onnxscript>=0.2",
 ]
 
 EXTRAS_REQUIRE = {
@@ -32,8 +37,8 @@ EXTRAS_REQUIRE = {
         "ros-jazzy-common-interfaces==5.3.6",
         "ros-jazzy-rmw-fastrtps-cpp==8.4.3",
     ],
-    # ONNX export and ONNX Runtime inference.
-    "onnx": ["onnx>=1.16", "onnxscript>=0.2", "onnxruntime>=1.18"],
+    # ONNX Runtime inference (engine onnxruntime; `export-onnx`'s check).
+    "onnx": ["onnxruntime>=1.18"],
     # Development: tests, lint, the independent MCAP reader, the colcon build check, and
     # the curve fit and plots of the benchmark/figure scripts.
     "dev": [

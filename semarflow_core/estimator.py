@@ -10,8 +10,6 @@ size nothing is resized, so the result is exactly the network's output 0.
 
 from __future__ import annotations
 
-import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,16 +20,17 @@ import torch.nn.functional as F
 
 from semarflow_core import labels as labels_mod
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
+from semarflow_core.engines import ENGINES, PRECISIONS, resolve_engine, resolve_precision
+from semarflow_core.engines.torch_engine import DTYPES, prepare_for_inference
 from semarflow_core.errors import CheckpointError, InputError
-from semarflow_core.fileutil import atomic_write
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
-from semarflow_core.model.fusion import fuse_conv_leaky_relu
+
+__all__ = ["DEFAULT_CHECKPOINT", "ENGINES", "PRECISIONS", "FlowEstimator", "FlowResult",
+           "prepare_for_inference"]
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_synth.pt"
 DEVICES = ("auto", "cpu", "cuda")
-PRECISIONS = ("fp32", "bf16", "fp16")
 LABEL_FORMATS = ("trainid", "labelid")
-ENGINES = ("torch", "onnxruntime")
 
 
 @dataclass
@@ -51,14 +50,6 @@ def resolve_device(device: str) -> str:
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError(f"device {device!r} requested but CUDA is not available here")
     return device
-
-
-def check_precision(precision: str, device: str) -> str:
-    if precision not in PRECISIONS:
-        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-    if precision == "fp16" and not device.startswith("cuda"):
-        raise InputError("precision fp16 needs a CUDA device; on CPU use fp32 or bf16")
-    return precision
 
 
 DEFAULT_INPUT_SIZE = (256, 832)  # the paper's KITTI network size
@@ -85,96 +76,32 @@ def check_input_size(size: tuple[int, int]) -> tuple[int, int]:
     return h, w
 
 
-DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
-
-
-def prepare_for_inference(model: SemARFlow, device: str, precision: str,
-                          fuse: bool = True, compile: bool = False) -> SemARFlow:
-    """Eval mode, no grads, weights in the compute dtype, channels-last memory, and on the
-    CPU conv + LeakyReLU fused into one oneDNN call (see `model.fusion`).
-
-    bf16 / fp16 store weights and activations in that dtype (no per-call weight casts as
-    with autocast); flow accumulation, warping and the output upsampling stay in fp32.
-    compile: wrap in `torch.compile` (inductor, weights frozen on the CPU) instead of the
-    eager fusion; the first call then compiles (minutes on a small CPU).
-    """
-    model = model.eval().to(device=device, dtype=DTYPES[precision])
-    model = model.to(memory_format=torch.channels_last)
-    for p in model.parameters():
-        p.requires_grad_(False)
-    if compile:
-        options = {"freezing": True} if device == "cpu" else {}
-        return torch.compile(model, dynamic=False, options=options)
-    if fuse and device == "cpu":
-        fuse_conv_leaky_relu(model)
-    return model
-
-
-def onnx_cache_dir() -> Path:
-    """Where exported ONNX models are cached: $SEMARFLOW_CACHE or ~/.cache/semarflow."""
-    env = os.environ.get("SEMARFLOW_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "semarflow"
-
-
-def onnx_cache_path(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
-    """Cache file of the ONNX export of `ckpt` at network `size` (keyed by a weight hash)."""
-    digest = hashlib.sha256(repr((ckpt.config.to_dict(), tuple(size))).encode())
-    for name in sorted(ckpt.state_dict):
-        digest.update(name.encode())
-        digest.update(ckpt.state_dict[name].detach().float().cpu().numpy().tobytes())
-    return onnx_cache_dir() / (f"semarflow-{ckpt.config.name}-{size[0]}x{size[1]}-"
-                               f"{digest.hexdigest()[:16]}.onnx")
-
-
-def _onnx_session(ckpt: Checkpoint, size: tuple[int, int], threads: int | None):
-    """ONNX Runtime session for `ckpt` at `size`, exporting once into the cache."""
-    try:
-        import onnxruntime as ort
-    except ImportError:
-        raise InputError("engine onnxruntime needs the onnxruntime package "
-                         "(pip install semarflow_ros[onnx])") from None
-    from semarflow_core.model.export import export_onnx
-
-    path = onnx_cache_path(ckpt, size)
-    if not path.exists():
-        with atomic_write(path) as tmp:
-            export_onnx(ckpt.build_model(), tmp, size)
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads or torch.get_num_threads()
-    try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    except Exception as exc:
-        path.unlink(missing_ok=True)
-        raise CheckpointError(f"cached ONNX model {path} was unreadable and has been "
-                              f"removed; retry ({type(exc).__name__})") from None
-
-
 class FlowEstimator:
     """Load a checkpoint once; estimate flow for frame pairs of any size.
 
     checkpoint: path, a loaded `Checkpoint`, or None for DEFAULT_CHECKPOINT.
-    device: auto | cpu | cuda; precision: fp32 | bf16 | fp16 (fp16 on CUDA only);
-    input_size: network (height, width), multiples of 64, or None for the checkpoint's
-    `recommended_input_size`; label_format: trainid | labelid.
-    engine: torch, or onnxruntime (CPU, fp32; the model is exported once to ONNX and
-    cached, see `onnx_cache_dir`). compile: torch engine through `torch.compile` (the
-    first `estimate` call compiles; worth it for long-running nodes).
+    device: auto | cpu | cuda; input_size: network (height, width), multiples of 64, or
+    None for the checkpoint's `recommended_input_size`; label_format: trainid | labelid.
+    engine: auto (OpenVINO on the CPU, torch on CUDA) | torch | openvino | onnxruntime;
+    precision: auto (bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on CUDA) | fp32 |
+    bf16 | fp16 (CUDA). See `semarflow_core.engines`; `engine` and `precision` hold what
+    was chosen. The graph engines export the model once per (checkpoint, size) into the
+    cache (`semarflow_core.engines.cache`). threads: CPU threads of the engine (default:
+    torch's intra-op thread count).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
-                 precision: str = "fp32", input_size: tuple[int, int] | None = None,
-                 label_format: str = "trainid", engine: str = "torch",
-                 compile: bool = False) -> None:
+                 precision: str = "auto", input_size: tuple[int, int] | None = None,
+                 label_format: str = "trainid", engine: str = "auto",
+                 threads: int | None = None) -> None:
         if engine not in ENGINES:
             raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-        if compile and engine != "torch":
-            raise InputError("compile applies to the torch engine only")
-        self.engine = engine
-        self.device = resolve_device("cpu" if engine == "onnxruntime" and device == "auto"
-                                     else device)
-        self.precision = check_precision(precision, self.device)
-        if engine == "onnxruntime" and (self.device != "cpu" or self.precision != "fp32"):
-            raise InputError("engine onnxruntime runs on the CPU in fp32 only")
+        if threads is not None and int(threads) < 1:
+            raise InputError(f"threads must be >= 1, got {threads}")
+        self.device = resolve_device("cpu" if engine in ("onnxruntime", "openvino")
+                                     and device == "auto" else device)
+        self.engine = resolve_engine(engine, self.device)
+        self.precision = resolve_precision(precision, self.engine, self.device)
         if input_size is not None:
             input_size = check_input_size(input_size)
         if label_format not in LABEL_FORMATS:
@@ -192,13 +119,25 @@ class FlowEstimator:
         self.input_size = input_size or recommended_input_size(ckpt)
         self.config = ckpt.config
         self.dtype = DTYPES[self.precision]
+        self.threads = int(threads) if threads else torch.get_num_threads()
         self.model: SemARFlow | None = None
-        self.session = None
-        if engine == "torch":
-            self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision,
-                                               compile=compile)
+        self.session = None  # graph engine: .infer(img1, img2, lab1, lab2) -> 1 x 2 x h x w
+        if self.engine == "torch":
+            self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision)
+        elif self.engine == "openvino":
+            from semarflow_core.engines.openvino_engine import OpenVinoEngine
+
+            self.session = OpenVinoEngine(ckpt, self.input_size, self.precision, self.threads)
         else:
-            self.session = _onnx_session(ckpt, self.input_size, None)
+            from semarflow_core.engines.onnxruntime_engine import OnnxRuntimeEngine
+
+            self.session = OnnxRuntimeEngine(ckpt, self.input_size, self.threads)
+
+    def describe(self) -> str:
+        """e.g. 'openvino bf16 on cpu, 128x384, 2 threads' (diagnostics, logs)."""
+        h, w = self.input_size
+        return (f"{self.engine} {self.precision} on {self.device}, {h}x{w}, "
+                f"{self.threads} threads")
 
     @property
     def uses_semantics(self) -> bool:
@@ -271,19 +210,12 @@ class FlowEstimator:
         out = self.model(img1, img2, sem1, sem2, with_backward=backward, finest_only=True)
         return out["flows_fw"][0], out["flows_bw"][0] if backward else None
 
-    def _run_onnx(self, imgs, labs, backward):
-        x1, x2 = (np.ascontiguousarray(i.transpose(2, 0, 1)[None], np.float32) / 255.0
-                  for i in imgs)
-        feeds = {"image1": x1, "image2": x2}
-        if labs:
-            feeds["labels1"], feeds["labels2"] = (lab[None].astype(np.int64) for lab in labs)
-        fw = torch.from_numpy(self.session.run(["flow"], feeds)[0])
+    def _run_graph(self, imgs, labs, backward):
+        lab1, lab2 = labs if labs else (None, None)
+        fw = torch.from_numpy(self.session.infer(imgs[0], imgs[1], lab1, lab2))
         if not backward:
             return fw, None
-        swapped = {"image1": x2, "image2": x1}
-        if labs:
-            swapped["labels1"], swapped["labels2"] = feeds["labels2"], feeds["labels1"]
-        return fw, torch.from_numpy(self.session.run(["flow"], swapped)[0])
+        return fw, torch.from_numpy(self.session.infer(imgs[1], imgs[0], lab2, lab1))
 
     def estimate(self, image1: np.ndarray, image2: np.ndarray, labels1: np.ndarray | None = None,
                  labels2: np.ndarray | None = None, backward: bool = False) -> FlowResult:
@@ -302,7 +234,7 @@ class FlowEstimator:
                     self._resize_labels(self._check_labels(labels2, shape, "labels2")))
         imgs = (self._resize_image(image1), self._resize_image(image2))
         with torch.inference_mode():
-            run = self._run_torch if self.engine == "torch" else self._run_onnx
+            run = self._run_torch if self.engine == "torch" else self._run_graph
             fw, bw = run(imgs, labs, backward)
             fw = self._to_input_pixels(fw, shape)
             bw = self._to_input_pixels(bw, shape) if backward else None

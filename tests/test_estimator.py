@@ -58,7 +58,8 @@ def test_missing_default_checkpoint_says_so(monkeypatch, tmp_path):
 
 
 def test_at_network_size_output_is_network_output_0(ckpt_path):
-    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET)
+    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, engine="torch",
+                        precision="fp32")
     assert est.uses_semantics and est.device == "cpu" and est.precision == "fp32"
     img1, img2, lab1, lab2 = _frames(*NET)
     res = est.estimate(img1, img2, lab1, lab2, backward=True)
@@ -77,7 +78,8 @@ def test_at_network_size_output_is_network_output_0(ckpt_path):
 
 
 def test_flow_is_resized_and_rescaled_to_input_pixels(ckpt_path):
-    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET)
+    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, engine="torch",
+                        precision="fp32")
     h, w = NET
     ramp = torch.zeros(1, 2, h, w)
     ramp[0, 0] = torch.arange(w, dtype=torch.float32).view(1, w) * 0.1  # u grows with x
@@ -103,7 +105,8 @@ def test_flow_is_resized_and_rescaled_to_input_pixels(ckpt_path):
 
 
 def test_labelid_format_maps_to_trainids(ckpt_path):
-    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, label_format="labelid")
+    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, label_format="labelid",
+                        engine="torch")
     est.model = _StubModel(torch.zeros(1, 2, *NET))
     img1, img2, _, _ = _frames(*NET)
     lab = np.full(NET, 26, np.uint8)  # labelId 26 = car = trainId 13
@@ -115,8 +118,10 @@ def test_labelid_format_maps_to_trainids(ckpt_path):
 
 def test_bf16_runs_and_stays_close(ckpt_path):
     img1, img2, lab1, lab2 = _frames(*NET)
-    ref = FlowEstimator(ckpt_path, device="cpu", input_size=NET).estimate(img1, img2, lab1, lab2)
-    est = FlowEstimator(ckpt_path, device="cpu", precision="bf16", input_size=NET)
+    ref = FlowEstimator(ckpt_path, device="cpu", input_size=NET, engine="torch",
+                        precision="fp32").estimate(img1, img2, lab1, lab2)
+    est = FlowEstimator(ckpt_path, device="cpu", precision="bf16", input_size=NET,
+                        engine="torch")
     res = est.estimate(img1, img2, lab1, lab2)
     assert res.forward.dtype == np.float32 and np.isfinite(res.forward).all()
     epe = np.linalg.norm(res.forward - ref.forward, axis=-1).mean()
@@ -127,6 +132,10 @@ def test_bf16_runs_and_stays_close(ckpt_path):
 @pytest.mark.parametrize("kwargs, match", [
     ({"precision": "fp16", "device": "cpu"}, "fp16 needs a CUDA"),
     ({"precision": "int8"}, "precision"),
+    ({"engine": "tensorrt"}, "engine"),
+    ({"engine": "onnxruntime", "precision": "bf16"}, "fp32 only"),
+    ({"engine": "openvino", "precision": "fp16"}, "fp16 needs a CUDA"),
+    ({"threads": 0}, "threads"),
     ({"device": "tpu"}, "device"),
     ({"input_size": (100, 128)}, "multiples of 64"),
     ({"label_format": "rgb"}, "label_format"),
@@ -145,7 +154,7 @@ def test_cuda_unavailable_is_a_clear_error(ckpt_path):
 
 
 def test_bad_inputs(ckpt_path):
-    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET)
+    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, engine="torch")
     img1, img2, lab1, lab2 = _frames(70, 140)
     bad = [
         ((img1.astype(np.float32), img2, lab1, lab2), "uint8"),
@@ -168,30 +177,24 @@ def test_bad_inputs(ckpt_path):
 def test_model_without_semantics_ignores_labels(tmp_path):
     cfg = ModelConfig.arflow()
     save_checkpoint(tmp_path / "a.pt", cfg, build_model(cfg).state_dict(), {})
-    est = FlowEstimator(tmp_path / "a.pt", device="cpu", input_size=NET)
+    est = FlowEstimator(tmp_path / "a.pt", device="cpu", input_size=NET, engine="torch")
     img1, img2, _, _ = _frames(80, 100)
     assert not est.uses_semantics
     assert est.estimate(img1, img2).forward.shape == (80, 100, 2)
 
 
-@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torch._dynamo's own imports
-def test_compile_option_wraps_model_lazily(ckpt_path):
-    est = FlowEstimator(ckpt_path, device="cpu", input_size=NET, compile=True)
-    assert hasattr(est.model, "_orig_mod")  # torch.compile wrapper (compiles on first call)
-    with pytest.raises(InputError, match="torch engine only"):
-        FlowEstimator(ckpt_path, device="cpu", input_size=NET, compile=True,
-                      engine="onnxruntime")
-
-
 def test_input_size_defaults_to_the_checkpoints_recommendation(ckpt_path, tmp_path):
     from semarflow_core.checkpoint import load_checkpoint
 
-    assert FlowEstimator(ckpt_path, device="cpu").input_size == (256, 832)  # no metadata
+    def est(path, **kw):  # the choice of size is the estimator's, whatever the engine
+        return FlowEstimator(path, device="cpu", engine="torch", **kw)
+
+    assert est(ckpt_path).input_size == (256, 832)  # no metadata
     ck = load_checkpoint(ckpt_path)
     for meta, want in (({"input_size": [128, 384]}, (128, 384)),
                        ({"input_size": [100, 384]}, (256, 832)),  # invalid: ignored
                        ({"input_size": "big"}, (256, 832))):
         path = tmp_path / "m.pt"
         save_checkpoint(path, ck.config, ck.state_dict, meta)
-        assert FlowEstimator(path, device="cpu").input_size == want
-        assert FlowEstimator(path, device="cpu", input_size=(64, 128)).input_size == (64, 128)
+        assert est(path).input_size == want
+        assert est(path, input_size=(64, 128)).input_size == (64, 128)

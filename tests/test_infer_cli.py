@@ -119,11 +119,19 @@ def test_import_official_cli(tmp_path, capsys):
     assert not (tmp_path / "o.pt").exists()
 
 
-def test_bench_json(capsys):
+def test_bench_json(capsys, tmp_path, monkeypatch):
+    from semarflow_core.engines import cpu_has_native_bf16
+
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "cache"))
     assert main(["bench", "--size", "64x128", "--iters", "2", "--warmup", "1", "--json",
                  "--threads", "2"]) == 0
     res = json.loads(capsys.readouterr().out)
-    for key in ("median_ms", "p90_ms", "fps", "size", "device", "precision", "peak_rss_mb"):
+    for key in ("median_ms", "p90_ms", "fps", "size", "device", "precision", "peak_rss_mb",
+                "load_s", "first_call_s"):
         assert key in res
     assert res["size"] == "64x128" and res["device"] == "cpu" and res["median_ms"] > 0
+    # what `auto` chose is reported, next to what was asked for
+    assert res["engine"] == "openvino" and res["threads"] == 2
+    assert res["precision"] == ("bf16" if cpu_has_native_bf16() else "fp32")
+    assert res["requested"] == {"engine": "auto", "precision": "auto"}
     assert main(["bench", "--size", "64x128", "--precision", "fp16", "--device", "cpu"]) == 2

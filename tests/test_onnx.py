@@ -63,26 +63,28 @@ def test_export_onnx_bad_args(tmp_path, capsys):
 
 def test_estimator_onnxruntime_engine_matches_torch(exported, tmp_path, monkeypatch):
     from semarflow_core.checkpoint import load_checkpoint
+    from semarflow_core.engines.cache import onnx_path
     from semarflow_core.errors import InputError
-    from semarflow_core.estimator import FlowEstimator, onnx_cache_path
+    from semarflow_core.estimator import FlowEstimator
 
     monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "cache"))
     ckpt = load_checkpoint(exported[1])
     # seed the cache with the CLI's export of the same weights (saves a second export)
-    cache_file = onnx_cache_path(ckpt, (64, 128))
+    cache_file = onnx_path(ckpt, (64, 128))
     cache_file.parent.mkdir(parents=True)
     shutil.copy(exported[2], cache_file)
     rng = np.random.default_rng(0)
     img1 = rng.integers(0, 256, (70, 150, 3), dtype=np.uint8)
     img2 = np.roll(img1, 3, axis=1)
     lab = rng.integers(0, 19, (70, 150)).astype(np.uint8)
-    ref = FlowEstimator(ckpt, device="cpu", input_size=(64, 128)).estimate(
+    ref = FlowEstimator(ckpt, device="cpu", input_size=(64, 128), engine="torch",
+                        precision="fp32").estimate(
         img1, img2, lab, lab, backward=True)
     est = FlowEstimator(ckpt, device="cpu", input_size=(64, 128), engine="onnxruntime")
     res = est.estimate(img1, img2, lab, lab, backward=True)
     assert np.abs(res.forward - ref.forward).max() < 0.01
     assert np.abs(res.backward - ref.backward).max() < 0.01
-    assert list((tmp_path / "cache").iterdir()) == [cache_file]  # used, not re-exported
+    assert list((tmp_path / "cache").rglob("*.*")) == [cache_file]  # used, not re-exported
     # a corrupt cache entry is removed with a clear error (the next run re-exports)
     cache_file.write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="unreadable"):

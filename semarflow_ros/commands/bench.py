@@ -1,9 +1,11 @@
 """Measure inference latency, frames per second and peak memory.
 
 Times `FlowEstimator.estimate` (uint8 frames in, flow in input pixels out: the path
-the node uses) after warm-up, with PyTorch or (`--engine onnxruntime`) the exported
-ONNX model run by ONNX Runtime (exported once and cached). Without `--checkpoint` a
-randomly initialised model of `--variant` is timed (speed does not depend on weights).
+the node uses) after warm-up, with the engine and precision `auto` picks (OpenVINO bf16
+on CPUs with AMX / AVX512-BF16) or the ones given. Reports the set-up time (export and
+compilation, or loading them from the cache: `load_s`) and the first call separately.
+Without `--checkpoint` a randomly initialised model of `--variant` is timed (speed does
+not depend on weights).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import statistics
 import time
 from pathlib import Path
 
+from semarflow_core.engines import ENGINES, PRECISIONS
 from semarflow_core.errors import InputError
 
 from . import network_size_arg
@@ -28,15 +31,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="network input size (default 256x832)")
     parser.add_argument("--input-size", type=str, default=None, metavar="HxW",
                         help="camera frame size fed to the estimator (default: --size)")
-    parser.add_argument("--device", default="cpu", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"])
+    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    parser.add_argument("--precision", default="auto", choices=list(PRECISIONS),
+                        help="auto: bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 "
+                             "on CUDA")
     parser.add_argument("--threads", type=int, default=None,
-                        help="torch / ONNX Runtime intra-op threads (default: all cores)")
+                        help="engine threads (default: torch's intra-op thread count)")
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"])
-    parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"])
-    parser.add_argument("--compile", action="store_true",
-                        help="torch.compile the model (compile time is reported separately)")
+    parser.add_argument("--engine", default="auto", choices=list(ENGINES),
+                        help="auto: openvino on the CPU, torch on CUDA")
     parser.add_argument("--backward", action="store_true", help="also compute backward flow")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--iters", type=int, default=20)
@@ -82,8 +86,10 @@ def run(args: argparse.Namespace) -> int:
     lab1 = rng.integers(0, 19, frame).astype(np.uint8)
     lab2 = np.roll(lab1, 4, axis=1)
 
+    t0 = time.perf_counter()
     est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
-                        input_size=args.size, engine=args.engine, compile=args.compile)
+                        input_size=args.size, engine=args.engine, threads=args.threads)
+    load_s = time.perf_counter() - t0
     device = est.device
 
     def step() -> None:
@@ -92,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
     t0 = time.perf_counter()
-    step()  # first call: oneDNN primitive creation, ONNX Runtime set-up or compilation
+    step()  # first call: oneDNN primitive creation, lazy engine set-up
     first_call_s = time.perf_counter() - t0
     for _ in range(max(args.warmup - 1, 0)):
         step()
@@ -111,10 +117,11 @@ def run(args: argparse.Namespace) -> int:
         "median_ms": round(med, 3), "p90_ms": round(p90, 3),
         "mean_ms": round(sum(times) / len(times), 3),
         "fps": round(1000.0 / med, 2), "size": f"{args.size[0]}x{args.size[1]}",
-        "input_size": f"{frame[0]}x{frame[1]}", "device": device, "precision": args.precision,
-        "engine": args.engine, "variant": ckpt.config.name, "backward": args.backward,
-        "threads": args.threads or torch.get_num_threads(), "iters": args.iters,
-        "compile": args.compile, "first_call_s": round(first_call_s, 3),
+        "input_size": f"{frame[0]}x{frame[1]}", "device": device, "precision": est.precision,
+        "engine": est.engine, "requested": {"engine": args.engine, "precision": args.precision},
+        "variant": ckpt.config.name, "backward": args.backward,
+        "threads": est.threads, "iters": args.iters,
+        "load_s": round(load_s, 3), "first_call_s": round(first_call_s, 3),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
@@ -123,10 +130,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{result['variant']} {result['size']} on {device} ({args.precision}, "
-              f"{args.engine}, {result['threads']} threads): median {med:.1f} ms, "
-              f"p90 {p90:.1f} ms, {result['fps']:.1f} frame pairs/s, "
-              f"peak RSS {result['peak_rss_mb']:.0f} MB"
+        print(f"{result['variant']} {result['size']} on {device} ({est.precision}, "
+              f"{est.engine}, {result['threads']} threads): median {med:.1f} ms, "
+              f"p90 {p90:.1f} ms, {result['fps']:.1f} frame pairs/s, set-up {load_s:.1f} s, "
+              f"first call {first_call_s:.2f} s, peak RSS {result['peak_rss_mb']:.0f} MB"
               + (f", peak CUDA {result['peak_cuda_mb']:.0f} MB" if "peak_cuda_mb" in result
                  else ""))
     return 0

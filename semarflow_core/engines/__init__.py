@@ -1,0 +1,91 @@
+"""Inference engines behind `FlowEstimator` and how `auto` picks one (docs/node.md, "Engines").
+
+torch        the PyTorch network (CPU or CUDA; fp32, bf16, fp16 on CUDA)
+openvino     the ONNX export compiled by OpenVINO for the CPU (fp32 or bf16), see
+             `openvino_engine`; the default on CPUs
+onnxruntime  the ONNX export run by ONNX Runtime (CPU, fp32), see `onnxruntime_engine`
+
+`engine="auto"`: OpenVINO on the CPU (torch where OpenVINO is not installed), torch on
+CUDA. `precision="auto"`: bf16 on a CPU with native bf16 arithmetic (AMX or AVX512-BF16),
+fp32 on other CPUs, fp16 on CUDA.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+from pathlib import Path
+
+from semarflow_core.errors import InputError
+
+ENGINES = ("auto", "torch", "onnxruntime", "openvino")
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+# what each engine runs, by device kind
+SUPPORTED = {
+    ("torch", "cpu"): ("fp32", "bf16"),
+    ("torch", "cuda"): ("fp32", "bf16", "fp16"),
+    ("onnxruntime", "cpu"): ("fp32",),
+    ("openvino", "cpu"): ("fp32", "bf16"),
+}
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_flags() -> frozenset[str]:
+    """The CPU feature flags of /proc/cpuinfo (empty where there is none, e.g. macOS)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return frozenset()
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            return frozenset(line.split(":", 1)[1].split())
+    return frozenset()
+
+
+def cpu_has_native_bf16() -> bool:
+    """True where the CPU computes in bf16 natively (AMX or AVX512-BF16), so bf16 is both
+    fast and the hardware's own rounding. Without /proc/cpuinfo, OpenVINO's
+    OPTIMIZATION_CAPABILITIES decides (it lists BF16 only for such CPUs)."""
+    flags = cpu_flags()
+    if flags:
+        return any(f in flags for f in BF16_CPU_FLAGS)
+    if not openvino_available():
+        return False
+    import openvino as ov
+
+    return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+
+
+def openvino_available() -> bool:
+    return importlib.util.find_spec("openvino") is not None
+
+
+def resolve_engine(engine: str, device: str) -> str:
+    """The engine that runs on `device` ('cpu' or 'cuda[:N]', already resolved)."""
+    if engine not in ENGINES:
+        raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    if engine == "auto":
+        return "openvino" if kind == "cpu" and openvino_available() else "torch"
+    if (engine, kind) not in SUPPORTED:
+        raise InputError(f"engine {engine} runs on the CPU only (device {device!r} given)")
+    return engine
+
+
+def resolve_precision(precision: str, engine: str, device: str) -> str:
+    """`precision` checked against what `engine` supports on `device`; 'auto' resolved."""
+    if precision not in PRECISIONS:
+        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    supported = SUPPORTED[(engine, kind)]
+    if precision == "auto":
+        if kind == "cuda":
+            return "fp16"
+        return "bf16" if "bf16" in supported and cpu_has_native_bf16() else "fp32"
+    if precision == "fp16" and kind == "cpu":
+        raise InputError("precision fp16 needs a CUDA device; on CPU use fp32 or bf16")
+    if precision not in supported:
+        raise InputError(f"engine {engine} on {kind} runs {' or '.join(supported)} only, "
+                         f"not {precision}")
+    return precision

@@ -1,0 +1,158 @@
+"""OpenVINO engine and the engine/precision `auto` choice: OpenVINO reproduces torch fp32
+within 0.01 px (fp32) and stays close in bf16, the export is cached on disk and reused,
+a corrupt cache entry is removed with a clear error, and `auto` picks what the docs say."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from semarflow_core import engines
+from semarflow_core.checkpoint import load_checkpoint, save_checkpoint
+from semarflow_core.engines import cache, openvino_engine
+from semarflow_core.errors import CheckpointError, InputError
+from semarflow_core.estimator import FlowEstimator
+from semarflow_core.model import ModelConfig, build_model
+
+NET = (64, 128)
+
+
+@pytest.fixture(scope="module")
+def cached(tmp_path_factory):
+    """A random-init checkpoint and a cache dir holding its OpenVINO export at NET."""
+    tmp = tmp_path_factory.mktemp("ov")
+    torch.manual_seed(0)
+    cfg = ModelConfig.final()
+    save_checkpoint(tmp / "m.pt", cfg, build_model(cfg).state_dict(), {})
+    mp = pytest.MonkeyPatch()
+    mp.setenv("SEMARFLOW_CACHE", str(tmp / "cache"))
+    est = FlowEstimator(tmp / "m.pt", device="cpu", input_size=NET, engine="openvino",
+                        precision="fp32", threads=2)
+    yield tmp / "m.pt", tmp / "cache", est
+    mp.undo()
+
+
+def _frames(h=70, w=150, seed=0):
+    """A smooth pattern moving by (3, 1) px (non-trivial flow) and a label map."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    def pattern(dx, dy):
+        return np.stack([127 + 120 * np.sin((xx - dx) / 5 + c) * np.cos((yy - dy) / 7)
+                         for c in range(3)], -1).astype(np.uint8)
+    lab = ((xx // 16 + yy // 16) % 19).astype(np.uint8)
+    lab[:5] = 255
+    return pattern(0, 0), pattern(3, 1), lab, np.roll(lab, 3, axis=1)
+
+
+def test_openvino_fp32_matches_torch_and_bf16_stays_close(cached):
+    path, _, est = cached
+    assert (est.engine, est.precision, est.threads) == ("openvino", "fp32", 2)
+    assert est.describe() == "openvino fp32 on cpu, 64x128, 2 threads"
+    img1, img2, lab1, lab2 = _frames()
+    ref = FlowEstimator(path, device="cpu", input_size=NET, engine="torch",
+                        precision="fp32").estimate(img1, img2, lab1, lab2, backward=True)
+    res = est.estimate(img1, img2, lab1, lab2, backward=True)
+    assert res.forward.shape == (70, 150, 2) and res.forward.dtype == np.float32
+    assert np.abs(res.forward - ref.forward).max() < 0.01
+    assert np.abs(res.backward - ref.backward).max() < 0.01
+    assert np.linalg.norm(ref.forward, axis=-1).mean() > 0.1  # a non-trivial flow
+    bf16 = FlowEstimator(path, device="cpu", input_size=NET, engine="openvino",
+                         precision="bf16").estimate(img1, img2, lab1, lab2)
+    epe = np.linalg.norm(bf16.forward - ref.forward, axis=-1).mean()
+    assert 0 < epe < 0.1 * np.linalg.norm(ref.forward, axis=-1).mean() + 0.05
+
+
+def test_export_is_cached_and_reused(cached, monkeypatch):
+    path, cache_root, est = cached
+    ckpt = load_checkpoint(path)
+    xml = openvino_engine.ir_path(ckpt, NET)
+    assert xml.is_file() and xml.with_suffix(".bin").is_file()
+    assert cache.onnx_path(ckpt, NET).is_file()
+    assert any((cache_root / "openvino" / "compiled").iterdir())  # OpenVINO's model cache
+    # nothing temporary left behind
+    assert not [p for p in cache_root.rglob(".*")]
+
+    def no_export(*a, **k):
+        raise AssertionError("exported again although the cache holds the model")
+
+    monkeypatch.setattr("semarflow_core.model.export.export_onnx", no_export)
+    monkeypatch.setattr(openvino_engine, "_with_uint8_inputs", no_export)
+    again = FlowEstimator(path, device="cpu", input_size=NET, engine="openvino",
+                          precision="fp32", threads=2)
+    img1, img2, lab1, lab2 = _frames(*NET)
+    np.testing.assert_array_equal(again.estimate(img1, img2, lab1, lab2).forward,
+                                  est.estimate(img1, img2, lab1, lab2).forward)
+    # other weights, other key: a different cache entry
+    other = load_checkpoint(path)
+    other.state_dict["conv_1x1.0.0.bias"] = other.state_dict["conv_1x1.0.0.bias"] + 1
+    assert cache.model_key(other, NET) != cache.model_key(ckpt, NET)
+    assert cache.model_key(ckpt, (128, 128)) != cache.model_key(ckpt, NET)
+
+
+def test_corrupt_cached_model_is_removed_with_a_clear_error(cached, tmp_path, monkeypatch):
+    path = cached[0]
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path))
+    ckpt = load_checkpoint(path)
+    xml = openvino_engine.ir_path(ckpt, NET)
+    xml.parent.mkdir(parents=True)
+    xml.write_text("<net>garbage")
+    xml.with_suffix(".bin").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="could not be compiled and has been removed"):
+        FlowEstimator(path, device="cpu", input_size=NET, engine="openvino")
+    assert not xml.exists() and not xml.with_suffix(".bin").exists()
+
+
+def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.delenv("SEMARFLOW_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache.cache_dir() == tmp_path / "xdg" / "semarflow"
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "mine"))
+    assert cache.cache_dir() == tmp_path / "mine"
+    monkeypatch.delenv("SEMARFLOW_CACHE")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache.cache_dir() == tmp_path / "home" / ".cache" / "semarflow"
+
+
+@pytest.mark.parametrize("flags, want", [
+    ({"avx512f", "amx_bf16", "amx_tile"}, "bf16"),
+    ({"avx512f", "avx512_bf16"}, "bf16"),
+    ({"avx2", "avx512f"}, "fp32"),
+])
+def test_auto_precision_follows_the_cpu_flags(monkeypatch, flags, want):
+    monkeypatch.setattr(engines, "cpu_flags", lambda: frozenset(flags))
+    assert engines.resolve_precision("auto", "openvino", "cpu") == want
+    assert engines.resolve_precision("auto", "torch", "cpu") == want
+    assert engines.resolve_precision("auto", "onnxruntime", "cpu") == "fp32"
+    assert engines.resolve_precision("auto", "torch", "cuda") == "fp16"
+
+
+def test_auto_engine_and_defaults(cached, monkeypatch):
+    assert engines.resolve_engine("auto", "cpu") == "openvino"
+    assert engines.resolve_engine("auto", "cuda") == "torch"
+    assert engines.resolve_engine("auto", "cuda:1") == "torch"
+    with pytest.raises(InputError, match="CPU only"):
+        engines.resolve_engine("openvino", "cuda")
+    monkeypatch.setattr(engines, "openvino_available", lambda: False)
+    assert engines.resolve_engine("auto", "cpu") == "torch"
+    monkeypatch.undo()
+    # the defaults of FlowEstimator are the auto choices (the cache already holds the model)
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(cached[1]))
+    est = FlowEstimator(cached[0], input_size=NET)
+    want = "bf16" if engines.cpu_has_native_bf16() else "fp32"
+    assert (est.device, est.engine, est.precision) == ("cpu", "openvino", want)
+    assert est.threads == torch.get_num_threads()
+
+
+def test_model_without_semantics_runs_on_openvino(tmp_path, monkeypatch):
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "cache"))
+    torch.manual_seed(1)
+    cfg = ModelConfig.arflow()
+    save_checkpoint(tmp_path / "a.pt", cfg, build_model(cfg).state_dict(), {})
+    img1, img2, _, _ = _frames()
+    ref = FlowEstimator(tmp_path / "a.pt", device="cpu", input_size=NET, engine="torch",
+                        precision="fp32").estimate(img1, img2)
+    est = FlowEstimator(tmp_path / "a.pt", device="cpu", input_size=NET, engine="openvino",
+                        precision="fp32")
+    assert not est.uses_semantics
+    assert np.abs(est.estimate(img1, img2).forward - ref.forward).max() < 0.01
