@@ -7,7 +7,10 @@
 
 Arguments: namespace (default ""), image and semantic (the input topics the node's
 relative `image` / `semantic` names are remapped to), params_file (default: the
-installed config/flow_node.yaml), log_level (default "info").
+installed config/flow_node.yaml), log_level (default "info"), dds_profile (the Fast DDS
+profile given to the node when FASTRTPS_DEFAULT_PROFILES_FILE is not set: default the
+installed config/fastdds_large_images.xml; docs/node.md says why the camera driver and
+every consumer need it too).
 Outputs are published under the namespace: flow, flow_color, motion_boundary, occlusion.
 """
 
@@ -17,14 +20,15 @@ import os
 def generate_launch_description():
     """The launch description `ros2 launch` calls (launch packages imported here)."""
     from ament_index_python.packages import get_package_share_directory
-    from launch.actions import DeclareLaunchArgument
+    from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
     from launch import LaunchDescription
 
-    default_params = os.path.join(
-        get_package_share_directory("semarflow_ros"), "config", "flow_node.yaml")
+    share = get_package_share_directory("semarflow_ros")
+    default_params = os.path.join(share, "config", "flow_node.yaml")
+    default_profile = os.path.join(share, "config", "fastdds_large_images.xml")
     args = [
         DeclareLaunchArgument("namespace", default_value="", description="node namespace"),
         DeclareLaunchArgument("image", default_value="image",
@@ -34,7 +38,13 @@ def generate_launch_description():
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS 2 parameter file for flow_node"),
         DeclareLaunchArgument("log_level", default_value="info", description="ROS log level"),
+        DeclareLaunchArgument("dds_profile", default_value=default_profile,
+                              description="Fast DDS profile (when FASTRTPS_DEFAULT_PROFILES_FILE "
+                                          "is unset)"),
     ]
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # the user's choice wins
+        args.append(SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
+                                           LaunchConfiguration("dds_profile")))
     node = Node(
         package="semarflow_ros",
         executable="flow_node",

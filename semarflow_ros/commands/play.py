@@ -3,7 +3,8 @@ can be tried on a recording without the `ros2` command line tools.
 
 The stored bytes are published unchanged; gaps between messages follow their bag times,
 scaled by --rate (2 = twice as fast). Publishers are reliable with depth 10, which
-best-effort (sensor-data) subscribers also accept.
+best-effort (sensor-data) subscribers also accept. Unless FASTRTPS_DEFAULT_PROFILES_FILE
+is set, the shipped Fast DDS profile for large images is used (docs/node.md).
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bags.play import play_bag
+    from semarflow_ros.dds_profile import use_default_profile
 
+    use_default_profile()  # before rclpy creates a participant (docs/node.md)
     summary = play_bag(
         args.in_bag,
         rate=args.rate,
