@@ -18,6 +18,7 @@ custom_data `semarflow.metrics`).
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from collections import Counter, OrderedDict, deque
@@ -31,6 +32,7 @@ import numpy as np
 from bags.errors import BagError
 from bags.io import IMAGE_TYPE, BagReader, BagWriter, header_stamp_ns
 from semarflow_core.errors import InputError
+from semarflow_core.fileutil import check_outputs, check_replaceable, exclusive_output
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEFAULT_IMAGE_TOPIC = "/camera/image_raw"
@@ -79,6 +81,7 @@ class ReplaySummary:
     sync_stats: dict[str, int] = field(default_factory=dict)
     device: str = ""
     precision: str = ""
+    engine: str = ""
 
     @property
     def fps(self) -> float:
@@ -90,7 +93,7 @@ class ReplaySummary:
             f"replayed {self.in_bag} -> {self.out_bag}",
             f"pairs processed: {self.pairs_processed} (synchronized frames: "
             f"{self.frames_synced}) in {self.elapsed_s:.1f} s, {self.fps:.2f} pairs/s "
-            f"({self.device}, {self.precision}; model {self.model_s:.1f} s, "
+            f"({self.engine} {self.precision} on {self.device}; model {self.model_s:.1f} s, "
             f"post-processing and writing {self.post_s:.1f} s on a second thread)",
         ]
         if self.skipped:
@@ -121,6 +124,7 @@ class ReplaySummary:
             "per_pair": _plain(self.per_pair_metrics),
             "device": self.device,
             "precision": self.precision,
+            "engine": self.engine,
             "elapsed_s": self.elapsed_s,
         }
 
@@ -145,6 +149,40 @@ class _Frame:
     labels: np.ndarray | None
 
 
+def is_semarflow_bag(path: Path) -> bool:
+    """Is `path` a rosbag2 directory written by this project (replay, synth --bag)?
+
+    Only such a bag is replaced by `--force`: its metadata.yaml carries our custom data
+    (`semarflow.*` keys, or a `generator` of the synthetic scenes)."""
+    import yaml
+
+    if not path.is_dir() or path.is_symlink():
+        return False
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text())
+        custom = meta["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, yaml.YAMLError, TypeError, KeyError, AttributeError):
+        return False
+    if not isinstance(custom, dict):
+        return False
+    return any(str(k).startswith("semarflow.") for k in custom) or str(
+        custom.get("generator", "")).startswith("semarflow-")
+
+
+def check_bag_output(inputs: list[Path], out_bag: Path, overwrite: bool) -> None:
+    """Refuse an output bag that would destroy an input or a folder that is not ours."""
+    check_outputs(inputs, [out_bag], kind="dir", error=BagError)
+    check_replaceable(out_bag, overwrite, is_semarflow_bag, "a bag written by semarflow",
+                      error=BagError)
+
+
+def _check_seconds(**values: float | None) -> None:
+    for name, value in values.items():
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            flag = "--" + name.removesuffix("_s").replace("_", "-")
+            raise BagError(f"{flag} must be a finite number of seconds >= 0, got {value}")
+
+
 def _gt_valid(gt: np.ndarray) -> np.ndarray:
     """Valid ground truth: both components finite (invalid pixels are NaN)."""
     return np.isfinite(gt[..., 0]) & np.isfinite(gt[..., 1])
@@ -157,8 +195,9 @@ def replay_bag(
     estimator: Any = None,
     checkpoint: str | Path | None = None,
     device: str = "auto",
-    precision: str = "fp32",
+    precision: str = "auto",
     input_size: tuple[int, int] | None = None,
+    engine: str = "auto",
     image_topic: str = DEFAULT_IMAGE_TOPIC,
     semantic_topic: str = DEFAULT_SEMANTIC_TOPIC,
     gt_topic: str = DEFAULT_GT_TOPIC,
@@ -190,10 +229,11 @@ def replay_bag(
     from semarflow_core.sync import StampSynchronizer
 
     in_bag, out_bag = Path(in_bag), Path(out_bag)
-    if in_bag.resolve() == out_bag.resolve():
-        raise BagError(f"{out_bag}: output bag must differ from the input bag")
-    if out_bag.exists() and not overwrite:
-        raise BagError(f"{out_bag}: output exists already (remove it or pass --force)")
+    check_bag_output([in_bag], out_bag, overwrite)
+    _check_seconds(start_s=start_s, end_s=end_s, sync_tolerance_s=sync_tolerance_s,
+                   max_frame_gap_s=max_frame_gap_s)
+    if max_frame_gap_s <= 0:
+        raise BagError(f"--max-frame-gap must be > 0 seconds, got {max_frame_gap_s}")
     summary = ReplaySummary(str(in_bag), str(out_bag))
     skipped: Counter[str] = Counter()
     boundary_kwargs = dict(boundary_kwargs or {})
@@ -202,7 +242,7 @@ def replay_bag(
         reader.require_topic(image_topic)
         if estimator is None:
             estimator = _build_estimator(checkpoint, device, precision, input_size,
-                                         semantic_format)
+                                         semantic_format, engine)
         uses_sem = bool(estimator.uses_semantics)
         topics = reader.topics
         if uses_sem:
@@ -235,6 +275,7 @@ def replay_bag(
         t_start = time.perf_counter()
         summary.device = str(getattr(estimator, "device", ""))
         summary.precision = str(getattr(estimator, "precision", ""))
+        summary.engine = str(getattr(estimator, "engine", ""))
         out_names = {
             "flow": f"{OUTPUT_NS}/flow",
             "color": f"{OUTPUT_NS}/flow_color",
@@ -337,7 +378,7 @@ def replay_bag(
             out.submit(post, cur, p, res, out.writer)
 
         writer = BagWriter(out_bag, storage, overwrite=overwrite)
-        with _Output(writer) as out:
+        with exclusive_output(out_bag), _Output(writer) as out:
             for m in reader.messages(read_topics, start_ns=start_ns, stop_ns=stop_ns,
                                      decode=False):
                 if copy_input:
@@ -473,11 +514,13 @@ class _Output:
 
 
 def _build_estimator(checkpoint: Any, device: str, precision: str,
-                     input_size: tuple[int, int] | None, semantic_format: str) -> Any:
+                     input_size: tuple[int, int] | None, semantic_format: str,
+                     engine: str = "auto") -> Any:
     from semarflow_core.estimator import FlowEstimator
 
     kwargs: dict[str, Any] = {"checkpoint": checkpoint, "device": device,
-                              "precision": precision, "label_format": semantic_format}
+                              "precision": precision, "label_format": semantic_format,
+                              "engine": engine}
     if input_size is not None:
         kwargs["input_size"] = tuple(input_size)
     return FlowEstimator(**kwargs)

@@ -12,7 +12,13 @@ Crash safety: every file is written to a temporary name and renamed; a sequence'
 `index.csv` is written only after all its frames, and `meta.json` only after all
 sequences, so nothing half-written is ever listed. A marker file
 (`.bag2dataset-progress.json`) lets a rerun with the same arguments resume: finished
-sequences are kept, frames already on disk are not rewritten.
+sequences are kept, frames already on disk are not rewritten, and the summary reports the
+finished sequences' real counts (kept in `<seq>/.convert.json`).
+
+Data safety (docs/data_safety.md): every argument and every bag's topics are checked
+before OUT_DIR is created; OUT_DIR must not be, contain or lie inside an input bag;
+`--force` replaces only sequences this tool wrote, in a directory this tool wrote; worker
+processes (`--jobs`) die with the command.
 """
 
 from __future__ import annotations
@@ -20,13 +26,13 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
 import time
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,12 +42,14 @@ import numpy as np
 
 from bags.errors import BagError
 from bags.io import BagReader, header_stamp_ns
-from semarflow_core.dataset_layout import SequenceLayout, frame_name
+from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
-from semarflow_core.fileutil import atomic_write
+from semarflow_core.fileutil import atomic_write, check_outputs
 from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
 
 MARKER = ".bag2dataset-progress.json"
+RESULT_FILE = ".convert.json"  # per sequence: the counts of a finished conversion
+TOOL = "semarflow bag2dataset"
 DIS_MAX_WIDTH = 320  # the static-frame test runs on images downscaled to this width
 
 
@@ -94,8 +102,9 @@ class ConvertSummary:
                f"train: {len(self.split['train'])}, val: {len(self.split['val'])}"]
         for s in self.sequences:
             why = ", ".join(f"{k}: {v}" for k, v in sorted(s.skipped.items())) or "none"
+            kept = f"; {s.reused} kept from an earlier run" if s.reused else ""
             out.append(f"  {s.sequence} <- {s.bag}: {s.frames} frames of {s.synced} "
-                       f"synchronized; dropped: {why}")
+                       f"synchronized; dropped: {why}{kept}")
         return out
 
 
@@ -165,6 +174,34 @@ def _write_png(path: Path, img: np.ndarray, compression: int) -> None:
             raise BagError(f"{path}: cannot write PNG")
 
 
+def require_topics(reader: BagReader, opts: ConvertOptions) -> None:
+    """Raise BagError unless the open bag has the image and semantic topics of `opts`."""
+    reader.require_topic(opts.image_topic)
+    if opts.semantic_topic not in reader.topics:
+        images = ", ".join(reader.image_topics()) or "none"
+        raise BagError(f"{reader.path}: semantic topic {opts.semantic_topic} not in bag "
+                       f"(image topics in this bag: {images})")
+    reader.require_topic(opts.semantic_topic)
+
+
+def _save_result(layout: SequenceLayout, res: SequenceResult) -> None:
+    path = layout.root / res.sequence / RESULT_FILE
+    with atomic_write(path) as tmp:
+        tmp.write_text(json.dumps({"frames": res.frames, "synced": res.synced,
+                                   "skipped": res.skipped}, sort_keys=True))
+
+
+def _finished_result(layout: SequenceLayout, res: SequenceResult) -> SequenceResult:
+    """The result of a sequence finished by an earlier run, with its real counts."""
+    res.frames = len(layout.read_index(res.sequence))
+    res.reused = res.frames
+    with contextlib.suppress(OSError, ValueError, TypeError, AttributeError):
+        saved = json.loads((layout.root / res.sequence / RESULT_FILE).read_text())
+        res.synced = int(saved["synced"])
+        res.skipped = {str(k): int(v) for k, v in dict(saved["skipped"]).items()}
+    return res
+
+
 def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
                 opts: ConvertOptions) -> SequenceResult:
     """Convert one bag into sequence `sequence` under `out_dir` (see module docstring)."""
@@ -178,18 +215,11 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     res = SequenceResult(str(bag), sequence)
     skipped: Counter[str] = Counter()
     if layout.index_path(sequence).exists():  # finished by an earlier, interrupted run
-        res.frames = len(layout.read_index(sequence))
-        res.reused = res.frames
-        return res
+        return _finished_result(layout, res)
     rows: list[tuple[str, int]] = []
     static = StaticFilter() if opts.min_flow_px > 0 else None
     with BagReader(bag) as reader:
-        reader.require_topic(opts.image_topic)
-        if opts.semantic_topic not in reader.topics:
-            images = ", ".join(reader.image_topics()) or "none"
-            raise BagError(f"{reader.path}: semantic topic {opts.semantic_topic} not in bag "
-                           f"(image topics in this bag: {images})")
-        reader.require_topic(opts.semantic_topic)
+        require_topics(reader, opts)
         sync = StampSynchronizer(opts.sync_tolerance_s, 60)
         topics = [opts.image_topic, opts.semantic_topic]
         for m in reader.messages(topics, decode=False):
@@ -246,9 +276,10 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     if len(rows) < 2:
         why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no frames"
         raise BagError(f"{bag}: fewer than 2 usable frames for a training sequence ({why})")
-    layout.write_index(sequence, rows)
     res.frames = len(rows)
     res.skipped = dict(skipped)
+    _save_result(layout, res)
+    layout.write_index(sequence, rows)  # last: a listed sequence is complete
     res.elapsed_s = time.perf_counter() - t0
     return res
 
@@ -257,38 +288,78 @@ def _convert_job(args: tuple[str, str, str, ConvertOptions]) -> SequenceResult:
     return convert_bag(*args)
 
 
+def _is_sequence_dir(path: Path) -> bool:
+    """Does `path` hold only what this tool writes into a sequence folder?"""
+    try:
+        entries = list(path.iterdir())
+    except OSError:
+        return False
+    return all(e.name in ("image", "semantic", "index.csv") or e.name.startswith(".")
+               for e in entries)
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def _prepare_out_dir(out: Path, marker_data: dict[str, Any], names: list[str],
                      force: bool) -> None:
+    """Create OUT_DIR, resume it, or (with --force) clear the sequences this tool wrote.
+
+    Only sequence folders of a dataset this tool wrote (our meta.json or progress
+    marker) are ever removed; everything is checked before anything is deleted."""
     marker = out / MARKER
-    if not out.exists():
-        out.mkdir(parents=True)
-    elif not out.is_dir():
+    if out.exists() and not out.is_dir():
         raise BagError(f"{out}: exists and is not a directory")
-    if not any(out.iterdir()):
-        pass
-    elif marker.exists() and not force:
-        try:
-            previous = json.loads(marker.read_text())
-        except (OSError, ValueError):
+    if out.is_dir() and any(out.iterdir()):
+        previous = _read_json(marker) if marker.exists() else None
+        if not isinstance(previous, dict):
             previous = None
-        if previous != marker_data:
-            raise BagError(
-                f"{out}: holds an interrupted conversion with other arguments; rerun with the "
-                "same arguments to resume, or pass --force to start over"
-            )
-        return  # resume
-    elif not force:
-        raise BagError(f"{out}: output directory is not empty (pass --force to overwrite)")
+        same = previous is not None and all(
+            previous.get(k) == marker_data[k] for k in ("bags", "options"))
+        if same and not force:
+            return  # resume
+        old_names = set(names)
+        if previous is not None:
+            listed = previous.get("sequences")
+            if not isinstance(listed, list):  # a marker of an older version
+                listed = sequence_names([str(b) for b in previous.get("bags") or []])
+            previous_names = {str(n) for n in listed}
+            old_names |= previous_names
+        if previous is not None and not force:
+            if any((out / n / "index.csv").exists() for n in previous_names):
+                raise BagError(
+                    f"{out}: holds an interrupted conversion with other arguments; rerun with "
+                    "the same arguments to resume, or pass --force to start over")
+            # an earlier run with other arguments finished no sequence: start over
+        elif previous is None and not force:
+            raise BagError(f"{out}: output directory is not empty (pass --force to overwrite)")
+        meta = _read_json(out / "meta.json")
+        ours = previous is not None or (isinstance(meta, dict)
+                                        and meta.get("format") == SEQUENCE_FORMAT)
+        if not ours:
+            raise BagError(f"{out}: not empty and not a dataset written by semarflow; refusing "
+                           "to replace anything in it even with --force")
+        if isinstance(meta, dict) and isinstance(meta.get("sequences"), list):
+            old_names |= {str(n) for n in meta["sequences"]}
+        doomed = []
+        for name in sorted(old_names):
+            d = out / name
+            if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name) or not d.is_dir():
+                continue
+            if not _is_sequence_dir(d):
+                raise BagError(f"{d}: not a sequence written by this tool; refusing to "
+                               "replace it (move it away or choose another OUT_DIR)")
+            doomed.append(d)
+        for d in doomed:
+            shutil.rmtree(d)
+        with contextlib.suppress(FileNotFoundError):
+            (out / "meta.json").unlink()
     else:
-        old = set(names)
-        meta = out / "meta.json"
-        if meta.exists():
-            with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
-                old |= {str(n) for n in json.loads(meta.read_text()).get("sequences", [])}
-            meta.unlink()
-        for name in old:
-            if re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name) and (out / name).is_dir():
-                shutil.rmtree(out / name)
+        out.mkdir(parents=True, exist_ok=True)
     with atomic_write(marker) as tmp:
         tmp.write_text(json.dumps(marker_data, sort_keys=True))
 
@@ -316,14 +387,22 @@ def convert_bags(
                          f"{opts.semantic_format!r}")
     if jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if not math.isfinite(opts.min_flow_px):
+        raise InputError(f"--min-flow-px must be a finite number, got {opts.min_flow_px}")
+    if not (math.isfinite(opts.sync_tolerance_s) and opts.sync_tolerance_s >= 0):
+        raise InputError(f"--sync-tolerance must be a finite number of seconds >= 0, got "
+                         f"{opts.sync_tolerance_s}")
     t0 = time.perf_counter()
     out = Path(out_dir)
     bag_paths = [Path(b) for b in bags]
-    for b in bag_paths:  # fail early, before touching OUT_DIR, on a path that is no bag
-        BagReader(b)
+    check_outputs(bag_paths, [out], kind="dir")
     names = sequence_names(bag_paths)
     split = split_sequences(names, val_fraction)
-    marker_data = {"bags": [str(b.resolve()) for b in bag_paths], "options": opts.as_dict()}
+    for b in bag_paths:  # every bag opens and has the topics, before OUT_DIR is touched
+        with BagReader(b) as reader:
+            require_topics(reader, opts)
+    marker_data = {"bags": [str(b.resolve()) for b in bag_paths], "options": opts.as_dict(),
+                   "sequences": names}
     _prepare_out_dir(out, marker_data, names, force)
     job_args = [(str(b), str(out), n, opts) for b, n in zip(bag_paths, names)]
     results: list[SequenceResult] = []
@@ -338,8 +417,10 @@ def convert_bags(
             if bar is not None:
                 bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(job_args))) as pool:
-            for r in pool.map(_convert_job, job_args):
+        from semarflow_core.workers import worker_pool
+
+        with worker_pool(min(jobs, len(job_args))) as pool:  # workers die with this process
+            for r in pool.imap(_convert_job, job_args):
                 results.append(r)
                 if bar is not None:
                     bar.update(1)

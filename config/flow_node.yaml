@@ -8,10 +8,10 @@
     checkpoint: ""
     # Torch device: auto, cpu, cuda, cuda:N (read-only)
     device: "auto"
-    # Inference precision (read-only)
-    precision: "fp32"
-    # Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached) (read-only)
-    engine: "torch"
+    # Inference precision: auto (bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on CUDA), fp32, bf16, fp16 (CUDA) (read-only)
+    precision: "auto"
+    # Inference engine: auto (openvino on the CPU, torch on CUDA), torch, openvino or onnxruntime (CPU fp32); graph engines export once and cache (read-only)
+    engine: "auto"
     # Network input height in px (multiple of 64); 0 = the model's recommended size (read-only)
     input_height: 0
     # Network input width in px (multiple of 64); 0 = the model's recommended size (read-only)

@@ -1,27 +1,53 @@
-"""Atomic file output: write to a temporary sibling, rename on success."""
+"""Safe file output: atomic writes and the output-path guard every command uses.
+
+Rules (docs/data_safety.md): an output is never an input, never contains one and never
+lies inside one; two outputs of one command are never the same path; `--force` replaces
+only what the command itself writes (`check_replaceable`); partial outputs of killed runs
+are removed by the next run of the same output (`exclusive_output`).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+
+from semarflow_core.errors import InputError
+
+PathLike = str | os.PathLike[str]
+
+
+def _target_error(exc: OSError, target: Path) -> OSError:
+    """`exc` re-raised under the target's name (not the hidden temporary's)."""
+    why = exc.strerror or str(exc)
+    return OSError(exc.errno if exc.errno is not None else errno.EIO,
+                   f"cannot write ({why})", str(target))
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_write(path: PathLike) -> Iterator[Path]:
     """Yield a temporary path next to `path`; rename it to `path` if the block succeeds.
 
     The temporary file keeps the target's suffix (so format-by-extension writers such
     as OpenCV still work). On any exception the temporary file is removed and the
     target is left untouched, so a half-written file is never presented as complete.
+    OS errors (unwritable directory, full disk) name `path`, not the temporary file.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent
-    )
+    if target.is_dir():
+        raise InputError(f"{target}: is a directory (give a file name)")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent
+        )
+    except OSError as exc:
+        raise _target_error(exc, target) from None
     os.close(fd)
     tmp = Path(tmp_name)
     umask = os.umask(0)
@@ -30,7 +56,123 @@ def atomic_write(path: str | os.PathLike[str]) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        if isinstance(exc, OSError) and exc.filename in (None, tmp_name, str(tmp)):
+            raise _target_error(exc, target) from None
         raise
+
+
+def _real(path: PathLike) -> Path:
+    return Path(os.path.realpath(os.path.expanduser(os.fspath(path))))
+
+
+def _same(a: Path, b: Path) -> bool:
+    if a == b:
+        return True
+    try:
+        return os.path.samefile(a, b)  # hard links, bind mounts
+    except OSError:
+        return False
+
+
+def check_outputs(inputs: Iterable[PathLike | None], outputs: Iterable[PathLike | None],
+                  kind: str = "file", error: type[Exception] = InputError) -> None:
+    """Refuse (InputError) outputs that would destroy an input or another output.
+
+    An output must not be an input, contain an input (a directory output may be
+    replaced as a whole) or lie inside an input directory, and no two outputs may be the
+    same path or nest. `kind` is what the outputs are: "file" (an existing directory
+    there is refused) or "dir" (an existing file there is refused). `None` entries are
+    skipped, so optional arguments can be passed as they are. `error` is the exception
+    type raised (a `SemarflowError`; the command line prints it as one line).
+    """
+    ins = [(Path(p), _real(p)) for p in inputs if p is not None]
+    outs = [(Path(p), _real(p)) for p in outputs if p is not None]
+    for shown, out in outs:
+        for ishown, inp in ins:
+            if _same(out, inp):
+                raise error(f"{shown}: output is the input {ishown}; refusing to "
+                                 "overwrite it (choose another output path)")
+            if inp.is_relative_to(out):
+                raise error(f"{shown}: output contains the input {ishown}; refusing "
+                                 "(choose an output outside the inputs)")
+            if out.is_relative_to(inp):
+                raise error(f"{shown}: output lies inside the input {ishown}; refusing "
+                                 "(choose an output outside the inputs)")
+        if kind == "file" and out.is_dir():
+            raise error(f"{shown}: is a directory (give a file name)")
+        if kind == "dir" and out.exists() and not out.is_dir():
+            raise error(f"{shown}: exists and is not a directory")
+    for i, (shown, out) in enumerate(outs):
+        for oshown, other in outs[i + 1:]:
+            if _same(out, other):
+                raise error(f"{oshown}: the same path is given for two outputs "
+                                 f"({shown}); give each output its own path")
+            if out.is_relative_to(other) or other.is_relative_to(out):
+                raise error(f"{oshown} and {shown}: one output lies inside the other; "
+                                 "give them separate paths")
+
+
+def check_replaceable(path: PathLike, force: bool, is_ours: Callable[[Path], bool],
+                      what: str, error: type[Exception] = InputError) -> bool:
+    """May the existing output `path` be replaced? False if it does not exist.
+
+    Refuses without `force`, and refuses even with `force` unless `is_ours(path)` says
+    it is a `what` that this command writes (never someone else's file or folder)."""
+    p = Path(path)
+    if not p.exists() and not p.is_symlink():
+        return False
+    if not force:
+        raise error(f"{p}: output exists already (remove it or pass --force)")
+    if not is_ours(p):
+        raise error(f"{p}: exists and is not {what}; refusing to replace it even "
+                         "with --force")
+    return True
+
+
+@contextlib.contextmanager
+def exclusive_output(target: PathLike) -> Iterator[None]:
+    """Hold a lock for writing `target` and remove partial outputs of killed runs.
+
+    Writers stage `target` in hidden `.NAME.partial-*` siblings; a run killed by SIGKILL
+    cannot remove its own. While this lock (an flock on `.NAME.lock` beside the target)
+    is held no other semarflow command is writing `target`, so any such sibling is stale
+    and removed. A second command writing the same output meanwhile is refused.
+    """
+    import fcntl
+
+    t = Path(target)
+    parent = t.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _target_error(exc, t) from None
+    lock = parent / f".{t.name}.lock"
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise _target_error(exc, t) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise InputError(f"{t}: another semarflow command is writing this output "
+                             "right now") from None
+        try:
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break  # the lock file was not removed by a previous holder meanwhile
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
+        for stale in glob.glob(os.path.join(glob.escape(str(parent)),
+                                            f".{glob.escape(t.name)}.partial-*")):
+            shutil.rmtree(stale, ignore_errors=True)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(fd)

@@ -128,18 +128,13 @@ def image_to_labels(msg: Any, label_format: str | None = None) -> np.ndarray:
 def validate_labels(labels: np.ndarray, label_format: str) -> None:
     """Raise InputError unless every value is a valid id of `label_format` or 255 (ignore).
 
-    trainid: 0..18 (Cityscapes trainIds); labelid: 0..33 (Cityscapes labelIds).
+    trainid: 0..18 (Cityscapes trainIds); labelid: 0..33 (Cityscapes labelIds). The one
+    validator is `semarflow_core.labels.validate_label_map`.
     """
-    if label_format not in LABEL_MAX:
-        raise InputError(f"unknown label format {label_format!r} (expected trainid or labelid)")
-    top = LABEL_MAX[label_format]
-    bad = (labels > top) & (labels != IGNORE_LABEL)
-    if bad.any():
-        values = np.unique(labels[bad])[:5].tolist()
-        raise InputError(
-            f"semantic map has values outside the {label_format} range 0..{top} (or 255): "
-            f"{values} at {int(bad.sum())} pixels"
-        )
+    from semarflow_core.labels import validate_label_map
+
+    validate_label_map(labels, label_format, source="semantic map",
+                       hint="--semantic-format labelid")
 
 
 def image_to_flow(msg: Any) -> np.ndarray:

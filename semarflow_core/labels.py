@@ -102,19 +102,54 @@ def labelid_to_trainid(label_ids: np.ndarray) -> np.ndarray:
     return LABELID_TO_TRAINID[arr.astype(np.intp, copy=False)]
 
 
-def check_trainids(train_ids: np.ndarray) -> np.ndarray:
-    """Validate a trainId map (values 0..18 or 255) and return it as uint8."""
-    arr = np.asarray(train_ids)
+LABEL_FORMATS = ("trainid", "labelid")
+LABEL_MAX = {"trainid": NUM_CLASSES - 1, "labelid": NUM_LABEL_IDS - 1}
+
+
+def validate_label_map(labels: np.ndarray, label_format: str = "trainid", *,
+                       source: str = "label map", hint: str = "the labelid label format",
+                       single_channel: bool = True) -> np.ndarray:
+    """The one check of a semantic label map, wherever one comes in (infer, eval, replay,
+    bag2dataset, the node, training): a single-channel (H x W) integer map of Cityscapes
+    trainIds 0..18 (`label_format` "trainid") or labelIds 0..33 ("labelid"), 255 = ignore.
+
+    Returns the map as uint8 trainIds (labelIds converted). Raises `InputError` naming
+    `source`; a trainId map whose values fit labelIds (a labelId map given as trainIds
+    would train road as traffic light) says so and names `hint`, the option to pass.
+    `single_channel=False` checks the values of an array of any shape.
+    """
+    if label_format not in LABEL_MAX:
+        raise InputError(f"{source}: unknown label format {label_format!r} "
+                         "(expected trainid or labelid)")
+    arr = np.asarray(labels)
+    if single_channel and arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    if single_channel and arr.ndim != 2:
+        shape = "x".join(str(n) for n in arr.shape)
+        raise InputError(f"{source}: a label map must be single-channel (H x W), got shape "
+                         f"{shape} (an RGB or colour-coded image?)")
     if not np.issubdtype(arr.dtype, np.integer):
-        raise InputError(f"label map must have an integer dtype, got {arr.dtype}")
+        raise InputError(f"{source}: label map must have an integer dtype, got {arr.dtype}")
+    top = LABEL_MAX[label_format]
     if arr.size:
-        bad = (arr >= NUM_CLASSES) & (arr != IGNORE) | (arr < 0)
+        bad = ((arr > top) & (arr != IGNORE)) | (arr < 0)
         if bad.any():
-            raise InputError(
-                f"trainId map has values outside 0..{NUM_CLASSES - 1} and {IGNORE} "
-                f"(e.g. {int(arr[bad].flat[0])}); is it a labelId map?"
-            )
+            values = np.unique(arr[bad])[:5].tolist()
+            msg = (f"{source}: values outside the {label_format} range 0..{top} (or {IGNORE}): "
+                   f"{values} at {int(bad.sum())} pixels")
+            if label_format == "trainid" and int(arr.min()) >= 0 and (
+                    int(arr[arr != IGNORE].max(initial=0)) < NUM_LABEL_IDS):
+                msg += f"; it looks like a Cityscapes labelId map: use {hint}"
+            raise InputError(msg)
+    if label_format == "labelid":
+        return LABELID_TO_TRAINID[arr.astype(np.intp, copy=False)]
     return arr.astype(np.uint8, copy=False)
+
+
+def check_trainids(train_ids: np.ndarray) -> np.ndarray:
+    """Validate a trainId map (values 0..18 or 255) and return it as uint8
+    (`validate_label_map` with the trainid format)."""
+    return validate_label_map(train_ids, "trainid", source="trainId map", single_channel=False)
 
 
 def colorize(train_ids: np.ndarray) -> np.ndarray:

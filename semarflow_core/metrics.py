@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from semarflow_core.errors import InputError
-from semarflow_core.labels import NUM_CLASSES, TRAIN_CLASSES
+from semarflow_core.labels import NUM_CLASSES, TRAIN_CLASSES, validate_label_map
 
 OUTLIER_ABS_PX = 3.0
 OUTLIER_REL = 0.05
@@ -94,9 +94,14 @@ def evaluate_pair(
     occ = _mask("valid_occ", valid_occ, shape)
     noc = _mask("valid_noc", valid_noc, shape)
     obj = _mask("obj_map", obj_map, shape)
+    assert occ is not None
+    nonfinite = ~np.isfinite(pred).all(axis=2) & occ
+    if nonfinite.any():  # NaN would silently score as an inlier of zero error
+        raise InputError(f"prediction is NaN or Inf at {int(nonfinite.sum())} of "
+                         f"{int(occ.sum())} evaluated pixels; a prediction must be finite "
+                         "wherever there is ground truth")
     err = endpoint_error(pred, gt)
     out = outliers(pred, gt)
-    assert occ is not None
     counts = {"all": _counts(err, out, occ)}
     if noc is not None:
         noc = noc & occ
@@ -108,7 +113,8 @@ def evaluate_pair(
     result: dict[str, Any] = _metrics_from_counts(counts)
     result["counts"] = counts
     if semantic is not None:
-        sem = np.asarray(semantic)
+        sem = validate_label_map(semantic, "trainid", source="semantic map",
+                                 hint="trainIds (convert labelIds first)")
         if sem.shape[:2] != shape:
             raise InputError(f"semantic map has size {_size(sem.shape)}, flow has {_size(shape)}")
         class_counts = {}

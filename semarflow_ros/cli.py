@@ -5,15 +5,21 @@ Each subcommand lives in its own module under `semarflow_ros.commands` and defin
 when their subcommand runs, so `semarflow --help` and `semarflow eval` start fast and
 never import ROS or torch unless they need them.
 
-Exit codes: 0 success, 2 bad arguments or unreadable input (one line on stderr),
-130 interrupted.
+Exit codes: 0 success, 2 bad arguments, unreadable input or unwritable output (one
+line on stderr, never a traceback), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM,
+cleaned up like Ctrl-C), 141 stdout closed early (`semarflow ... | head`, no message).
+Expected errors are turned into that one line here, in one place (docs/data_safety.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from semarflow_core.errors import SemarflowError
@@ -62,6 +68,11 @@ def build_command_parser(name: str) -> tuple[argparse.ArgumentParser, object]:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     module.add_arguments(parser)
+
+    def one_line_error(message: str) -> None:  # argparse's own: usage + error, here one line
+        parser.exit(2, f"{PROG} {name}: error: {message} (see `{PROG} {name} --help`)\n")
+
+    parser.error = one_line_error  # type: ignore[method-assign]
     return parser, module
 
 
@@ -87,14 +98,67 @@ def main(argv: Sequence[str] | None = None) -> int:
     name, rest = args[0], args[1:]
     parser, module = build_command_parser(name)
     ns = parser.parse_args(rest)  # argparse exits 2 with a usage line on bad arguments
+    previous = _handle_sigterm()
     try:
-        return int(module.run(ns) or 0)
+        rc = int(module.run(ns) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return rc
     except SemarflowError as exc:
-        print(f"{PROG} {name}: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(name, str(exc))
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141
+    except OSError as exc:  # unwritable output, full disk, unreadable path
+        return _fail(name, os_error_line(exc))
+    except Terminated:
+        _fail(name, "terminated (SIGTERM)")
+        return 143
     except KeyboardInterrupt:
-        print(f"{PROG} {name}: interrupted", file=sys.stderr)
+        _fail(name, "interrupted")
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that it is cleaned up exactly like Ctrl-C
+    (partial bags and staged folders removed, progress markers kept for resuming)."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def _handle_sigterm() -> object | None:
+    """Turn SIGTERM into `Terminated` while a command runs; returns the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an OSError: the path and the reason."""
+    why = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        return f"{exc.filename}: {why}"
+    return why
+
+
+def _fail(name: str, line: str) -> int:
+    with contextlib.suppress(OSError):  # stderr closed too: nothing left to tell
+        print(f"{PROG} {name}: error: {line}", file=sys.stderr, flush=True)
+    return 2
+
+
+def _silence_stdout() -> None:
+    """After a closed pipe: point stdout at /dev/null so the exit flush stays quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -177,8 +177,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             self._worker.start()
             self.create_timer(1.0, self._publish_diagnostics)
             self.get_logger().info(
-                f"ready: model on {self.estimator.device} ({self.estimator.precision}), "
-                f"network input {self.estimator.input_size[0]}x{self.estimator.input_size[1]}, "
+                f"ready: model {self.estimator.describe()} (network input), "
                 + ("image + semantic input" if self.uses_semantics
                    else "image only (checkpoint takes no semantics; boundaries ungated)"))
 
@@ -345,6 +344,7 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 "device": str(self.estimator.device),
                 "precision": str(self.estimator.precision),
                 "engine": str(self.estimator.engine),
+                "threads": str(self.estimator.threads),
                 "input_size": "{}x{}".format(*self.estimator.input_size),
                 "uses_semantics": str(self.uses_semantics).lower(),
                 "pending_images": str(self.sync.pending("image")),

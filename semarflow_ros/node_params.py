@@ -18,8 +18,9 @@ from semarflow_core.labels import resolve_classes
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEVICE_RE = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
-PRECISIONS = ("fp32", "fp16", "bf16")
-ENGINES = ("torch", "onnxruntime")  # = semarflow_core.estimator.ENGINES (not imported: torch)
+# = semarflow_core.engines.PRECISIONS / ENGINES (not imported here: they import torch)
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+ENGINES = ("auto", "torch", "onnxruntime", "openvino")
 SEMANTIC_FORMATS = ("trainid", "labelid")
 RELIABILITIES = ("best_effort", "reliable")
 
@@ -42,9 +43,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("checkpoint", "", "Model checkpoint (.pt); empty = the bundled model",
               read_only=True),
     ParamSpec("device", "auto", "Torch device: auto, cpu, cuda, cuda:N", read_only=True),
-    ParamSpec("precision", "fp32", "Inference precision", choices=PRECISIONS, read_only=True),
-    ParamSpec("engine", "torch",
-              "Inference engine: torch, or onnxruntime (CPU, fp32; exported once, cached)",
+    ParamSpec("precision", "auto",
+              "Inference precision: auto (bf16 on CPUs with AMX / AVX512-BF16, else fp32; "
+              "fp16 on CUDA), fp32, bf16, fp16 (CUDA)", choices=PRECISIONS, read_only=True),
+    ParamSpec("engine", "auto",
+              "Inference engine: auto (openvino on the CPU, torch on CUDA), torch, openvino "
+              "or onnxruntime (CPU fp32); graph engines export once and cache",
               choices=ENGINES, read_only=True),
     ParamSpec("input_height", 0,
               "Network input height in px (multiple of 64); 0 = the model's recommended size",

@@ -94,23 +94,32 @@ def test_labelid_conversion_and_static_filter(tmp_path: Path) -> None:
     assert layout.read_meta()["source"]["semantic_format"] == "labelid"
 
 
-def test_resume_after_interruption(tmp_path: Path) -> None:
+def test_resume_after_interruption(tmp_path: Path, monkeypatch) -> None:
+    import bags.to_dataset as to_dataset
+
     a = write_translation_bag(tmp_path / "a", n=4, size=SIZE)
     b = write_translation_bag(tmp_path / "b", n=4, size=SIZE, seed=5)
-    data = next(b.glob("*.mcap"))
-    good = data.read_bytes()
-    data.write_bytes(good[: len(good) // 2])  # b is truncated: the run stops there
+    convert = to_dataset._convert_job
+
+    def interrupted(args):  # Ctrl-C while bag b is converted
+        if args[2] == "b":
+            raise KeyboardInterrupt
+        return convert(args)
+
+    monkeypatch.setattr(to_dataset, "_convert_job", interrupted)
     out = tmp_path / "ds"
-    with pytest.raises(BagError, match=r"b: cannot open bag .*truncated"):
+    with pytest.raises(KeyboardInterrupt):
         convert_bags([a, b], out, progress=False)
     assert (out / MARKER).exists() and not (out / "meta.json").exists()
     assert SequenceLayout(out).index_path("a").exists()
     assert not SequenceLayout(out).index_path("b").exists()
-    # other arguments: refused; same arguments after fixing b: resumed
+    # other arguments: refused; same arguments: resumed, with a's real counts
     with pytest.raises(BagError, match="interrupted conversion with other arguments"):
         convert_bags([a, b], out, ConvertOptions(stride=2), progress=False)
-    data.write_bytes(good)
+    monkeypatch.setattr(to_dataset, "_convert_job", convert)
     s = convert_bags([a, b], out, progress=False)
+    line_a = s.lines()[1]
+    assert "kept from an earlier run" in line_a and "4 frames of 4 synchronized" in line_a
     ra, rb = s.sequences
     assert ra.reused == ra.frames == 4 and rb.frames == 4 and rb.reused == 0
     assert SequenceLayout(out).sequences() == ["a", "b"]

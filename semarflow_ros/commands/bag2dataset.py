@@ -16,6 +16,8 @@ from pathlib import Path
 
 from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
 
+from . import fraction_arg, nonneg_float_arg, seconds_arg
+
 HELP = "Convert bags into the sequence layout training reads"
 
 
@@ -28,14 +30,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ids in the bag's semantic maps (written as trainIds)")
     parser.add_argument("--stride", type=int, default=1, metavar="K",
                         help="keep every K-th synchronized frame")
-    parser.add_argument("--min-flow-px", type=float, default=0.0, metavar="X",
+    parser.add_argument("--min-flow-px", type=nonneg_float_arg, default=0.0, metavar="X",
                         help="drop frames with mean motion below X px from the last kept one")
-    parser.add_argument("--val-fraction", type=float, default=0.0, metavar="F",
+    parser.add_argument("--val-fraction", type=fraction_arg, default=0.0, metavar="F",
                         help="share of sequences in the validation split")
-    parser.add_argument("--sync-tolerance", type=float, default=DEFAULT_SYNC_TOLERANCE_S,
+    parser.add_argument("--sync-tolerance", type=seconds_arg, default=DEFAULT_SYNC_TOLERANCE_S,
                         metavar="S",
                         help="largest image/semantic stamp difference paired (seconds)")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="bags in parallel")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="bags in parallel")
     parser.add_argument("--force", action="store_true",
                         help="write into a non-empty OUT_DIR, replacing its sequences")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

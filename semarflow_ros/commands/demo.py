@@ -34,7 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"frames of the sample bag (default {DEMO_FRAMES})")
     parser.add_argument("--checkpoint", help="model checkpoint (default: the bundled model)")
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    parser.add_argument("--precision", default="fp32", help="fp32, bf16 or fp16 (CUDA)")
+    parser.add_argument("--precision", default="auto",
+                        help="auto (bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on "
+                             "CUDA), fp32, bf16 or fp16 (CUDA)")
+    parser.add_argument("--engine", default="auto",
+                        help="auto (openvino on the CPU, torch on CUDA), torch, openvino or "
+                             "onnxruntime")
     parser.add_argument("--input-size", type=network_size_arg, metavar="HxW",
                         help="network input size (default: the checkpoint's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -127,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     sample = ensure_sample_bag(out / "sample_drive", args.frames, not args.no_progress)
     kwargs = {"input_size": args.input_size} if args.input_size else {}
     estimator = FlowEstimator(checkpoint=args.checkpoint, device=args.device,
-                              precision=args.precision, **kwargs)
+                              precision=args.precision, engine=args.engine, **kwargs)
     out_bag = out / "demo"
     summary = replay_bag(sample, out_bag, estimator=estimator, copy_input=True,
                          overwrite=True, progress=not args.no_progress,
@@ -143,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"preview:     {png}")
     print(f"animation:   {gif}")
     print(f"throughput:  {summary.fps:.2f} frame pairs/s on {summary.device} "
-          f"({summary.precision})")
+          f"({summary.engine} {summary.precision})")
     if summary.metrics:
         m = summary.metrics
         print(f"accuracy:    EPE {m['EPE_all']:.2f} px, Fl {m['Fl_all']:.2f} % against the "

@@ -4,7 +4,9 @@ PRED and GT are flow files (KITTI 16-bit PNG, .flo or .npy) or directories; dire
 are matched by file name (`000000_10.png` in PRED against `000000_10.png` in GT; a
 prediction may use another flow extension with the same stem). GT is the `flow_occ`
 ground truth; `--noc` adds EPE/Fl on non-occluded and occluded pixels, `--obj-map`
-foreground/background, `--semantic` (trainId PNGs of frame 1) a per-class table.
+foreground/background, `--semantic` (single-channel trainId PNGs of frame 1, or labelIds
+with `--semantic-format labelid`) a per-class table. Predictions must be finite wherever
+the ground truth is valid (NaN would score as zero error).
 Directories are averaged per image (as the paper's code); `--pooled` sums pixels over
 the set (as the KITTI devkit).
 """
@@ -27,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noc", type=Path, help="non-occluded ground truth (flow_noc)")
     parser.add_argument("--obj-map", type=Path, help="moving-object maps (obj_map, > 0 = fg)")
     parser.add_argument("--semantic", type=Path, help="trainId PNGs of frame 1 (per-class table)")
+    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
+                        help="ids in the --semantic maps (Cityscapes trainIds or labelIds)")
     parser.add_argument("--pooled", action="store_true",
                         help="sum errors over all pixels of the set (devkit) instead of per image")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -85,13 +89,35 @@ def _read_map(path: Path):
     return np.asarray(arr)
 
 
+def _read_semantic(path: Path, label_format: str):
+    """Frame-1 label map as trainIds: single-channel, values checked (labelIds converted)."""
+    from semarflow_core.labels import validate_label_map
+    from semarflow_ros.commands.infer import read_label_map
+
+    return validate_label_map(read_label_map(path), label_format, source=str(path),
+                              hint="--semantic-format labelid")
+
+
+def _check_error_images(args: argparse.Namespace, pairs: list[tuple[Path, Path]]) -> None:
+    """The error images must not overwrite or land inside any input."""
+    from semarflow_core.fileutil import check_outputs
+
+    if args.error_image is None:
+        return
+    check_outputs([], [args.error_image], kind="dir")
+    inputs = [args.pred, args.gt, args.noc, args.obj_map, args.semantic]
+    check_outputs(inputs, [args.error_image / f"{g.stem}.png" for _, g in pairs])
+
+
 def evaluate_paths(args: argparse.Namespace) -> dict[str, Any]:
     """Evaluate as the command line does; returns the aggregated result dictionary."""
     from semarflow_core import flow_io, metrics
     from semarflow_core.errors import SemarflowError
 
     pairs = _match(args.pred, args.gt)
+    _check_error_images(args, pairs)
     single = args.gt.is_file()
+    fmt = getattr(args, "semantic_format", "trainid")
     results = []
     for pred_path, gt_path in pairs:
         pred, _ = flow_io.read_flow(pred_path)
@@ -101,7 +127,7 @@ def evaluate_paths(args: argparse.Namespace) -> dict[str, Any]:
         sem_path = _companion(args.semantic, gt_path, single)
         valid_noc = flow_io.read_flow(noc_path)[1] if noc_path else None
         obj = _read_map(obj_path) if obj_path else None
-        sem = _read_map(sem_path) if sem_path else None
+        sem = _read_semantic(sem_path, fmt) if sem_path else None
         try:
             res = metrics.evaluate_pair(pred, gt, valid, valid_noc, obj, sem)
         except SemarflowError as exc:

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from semarflow_core.checkpoint import load_checkpoint
     from semarflow_core.errors import CheckpointError
     from semarflow_core.estimator import DEFAULT_CHECKPOINT, recommended_input_size
-    from semarflow_core.fileutil import atomic_write
+    from semarflow_core.fileutil import atomic_write, check_outputs
     from semarflow_core.model.export import export_onnx
 
     path = args.checkpoint
@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
             raise CheckpointError(f"the default checkpoint {DEFAULT_CHECKPOINT} is not "
                                   "installed; pass --checkpoint")
         path = DEFAULT_CHECKPOINT
+    check_outputs([path], [args.out])
     ckpt = load_checkpoint(path)
     size = args.size or recommended_input_size(ckpt)
     model = ckpt.build_model()

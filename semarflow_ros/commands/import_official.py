@@ -22,7 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from semarflow_core.checkpoint import convert_official, save_checkpoint
+    from semarflow_core.fileutil import check_outputs
 
+    check_outputs([args.ckpt], [args.out])  # never the input; a file, not a directory
     ckpt = convert_official(args.ckpt)
     if args.note:
         ckpt.metadata["note"] = args.note

@@ -27,13 +27,16 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="checkpoint (default: the bundled semarflow_core/weights model)")
     parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16", "fp16"],
-                        help="fp16 needs CUDA; bf16 is fast on CPUs with AMX (default fp32)")
+    parser.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16", "fp16"],
+                        help="auto (default): bf16 on CPUs with AMX / AVX512-BF16, else fp32; "
+                             "fp16 on CUDA")
     parser.add_argument("--size", type=network_size_arg, default=None, metavar="HxW",
                         help="network input size, multiples of 64 (default: the model's "
                              "recommended size; 256x832 unless its metadata says otherwise)")
-    parser.add_argument("--engine", default="torch", choices=["torch", "onnxruntime"],
-                        help="onnxruntime: CPU fp32 via a cached ONNX export (default torch)")
+    parser.add_argument("--engine", default="auto",
+                        choices=["auto", "torch", "openvino", "onnxruntime"],
+                        help="auto (default): openvino on the CPU, torch on CUDA; the graph "
+                             "engines export the model once and cache it")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,8 +66,9 @@ def read_rgb(path: Path) -> np.ndarray:
         raise InputError(f"cannot read image {path}: {exc}") from None
 
 
-def read_label_map(path: Path) -> np.ndarray:
-    """H x W uint8/uint16 label map from a PNG (grey or palette indices) or .npy."""
+def read_label_map(path: Path, label_format: str | None = None) -> np.ndarray:
+    """H x W uint8/uint16 label map from a PNG (grey or palette indices) or .npy; with
+    `label_format` its values are checked (`semarflow_core.labels.validate_label_map`)."""
     from PIL import Image, UnidentifiedImageError
 
     try:
@@ -85,6 +89,10 @@ def read_label_map(path: Path) -> np.ndarray:
                          f"{arr.shape} {arr.dtype}")
     if arr.size and (arr.min() < 0 or arr.max() > 65535):
         raise InputError(f"{path}: label values out of range")
+    if label_format is not None:
+        from semarflow_core.labels import validate_label_map
+
+        validate_label_map(arr, label_format, source=str(path), hint="--label-format labelid")
     return arr.astype(np.uint16 if arr.max(initial=0) > 255 else np.uint8)
 
 
@@ -104,9 +112,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--color must be a .png file, got {args.color}")
     if (args.sem1 is None) != (args.sem2 is None):
         raise InputError("give both SEM1 and SEM2 (or neither, for models without semantics)")
+    from semarflow_core.fileutil import check_outputs
+
+    check_outputs([args.img1, args.img2, args.sem1, args.sem2, args.checkpoint],
+                  [args.out, args.backward, args.color])
     img1, img2 = read_rgb(args.img1), read_rgb(args.img2)
-    lab1 = read_label_map(args.sem1) if args.sem1 else None
-    lab2 = read_label_map(args.sem2) if args.sem2 else None
+    lab1 = read_label_map(args.sem1, args.label_format) if args.sem1 else None
+    lab2 = read_label_map(args.sem2, args.label_format) if args.sem2 else None
 
     from semarflow_core.estimator import FlowEstimator
     from semarflow_core.flow_io import write_flow

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
-from . import size_arg
+from . import positive_seconds_arg, seconds_arg, size_arg
 
 HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
 
@@ -37,7 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="model checkpoint (default: the bundled model)")
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
-    parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"))
+    parser.add_argument("--precision", default="auto", choices=("auto", "fp32", "fp16", "bf16"),
+                        help="auto: bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on CUDA")
+    parser.add_argument("--engine", default="auto",
+                        choices=("auto", "torch", "openvino", "onnxruntime"),
+                        help="auto: openvino on the CPU, torch on CUDA")
     parser.add_argument("--input-size", type=size_arg, default=None, metavar="HxW",
                         help="network input size, multiples of 64 (default: the estimator's)")
     parser.add_argument("--copy-input", action="store_true",
@@ -45,27 +49,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--occlusion", action="store_true",
                         help="also write /semarflow/occlusion (needs a backward pass)")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    parser.add_argument("--start", type=float, default=None, metavar="S",
+    parser.add_argument("--start", type=seconds_arg, default=None, metavar="S",
                         help="start S seconds after the beginning of the bag")
-    parser.add_argument("--end", type=float, default=None, metavar="S",
+    parser.add_argument("--end", type=seconds_arg, default=None, metavar="S",
                         help="stop S seconds after the beginning of the bag")
-    parser.add_argument("--sync-tolerance", type=float, default=DEFAULT_SYNC_TOLERANCE_S,
+    parser.add_argument("--sync-tolerance", type=seconds_arg, default=DEFAULT_SYNC_TOLERANCE_S,
                         metavar="S",
                         help="largest image/semantic stamp difference paired (seconds)")
-    parser.add_argument("--max-frame-gap", type=float, default=DEFAULT_MAX_FRAME_GAP_S,
-                        metavar="S",
+    parser.add_argument("--max-frame-gap", type=positive_seconds_arg,
+                        default=DEFAULT_MAX_FRAME_GAP_S, metavar="S",
                         help="do not pair frames further apart than this (seconds)")
     parser.add_argument("--force", action="store_true", help="replace OUT_BAG if it exists")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    from bags.errors import BagError
     from bags.io import BagReader
+    from bags.replay import check_bag_output
 
     BagReader(args.in_bag)  # a missing path or a directory that is no bag fails fast
-    if args.out_bag.exists() and not args.force:
-        raise BagError(f"{args.out_bag}: output exists already (remove it or pass --force)")
+    check_bag_output([args.in_bag], args.out_bag, args.force)  # before the model loads
 
     import torch
 
@@ -79,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         precision=args.precision,
         input_size=args.input_size,
+        engine=args.engine,
         image_topic=args.image_topic,
         semantic_topic=args.semantic_topic,
         gt_topic=args.gt_topic,

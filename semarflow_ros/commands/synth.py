@@ -119,13 +119,17 @@ def write_sequence_bag(path: Path, seed: int, length: int, size: tuple[int, int]
     import numpy as np
 
     from bags.io import BagWriter
+    from bags.replay import check_bag_output
+    from semarflow_core.fileutil import exclusive_output
     from training.synth import GENERATOR_VERSION, Intrinsics, render_sequence
+
+    check_bag_output([], path, force)  # --force replaces only a bag written by semarflow
 
     h, w = size
     custom = domain is not None and not domain.is_default
     k = domain.intrinsics(h, w) if custom else Intrinsics.kitti_like(h, w)
     frame_id = "camera"
-    with BagWriter(path, "mcap", overwrite=force) as bag:
+    with exclusive_output(path), BagWriter(path, "mcap", overwrite=force) as bag:
         bag.set_metadata("generator", GENERATOR_VERSION)
         bag.set_metadata("seed", str(seed))
         if custom:
@@ -186,6 +190,13 @@ def run(args: argparse.Namespace) -> int:
     if not domain.is_default and args.bag is None:
         raise InputError("the capture-domain options (--focal-scale, --camera-height, "
                          "--camera-pitch, --color-cast, --exposure, --dusk) need --bag")
+    from semarflow_core.fileutil import check_outputs
+
+    check_outputs([], [args.out_dir, args.bag], kind="dir")
+    if args.bag is not None:  # before OUT_DIR is written: refuse a bag that is not ours
+        from bags.replay import check_bag_output
+
+        check_bag_output([], args.bag, args.force)
 
     if args.out_dir is not None:
         if args.sequences is not None:
@@ -215,8 +226,6 @@ def run(args: argparse.Namespace) -> int:
                                 progress=_progress(show, "pairs"), jobs=args.jobs)
             print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
     if args.bag is not None:
-        if args.bag.exists() and not args.force:
-            raise InputError(f"{args.bag}: exists already (pass --force to replace it)")
         counts = write_sequence_bag(args.bag, seed, length, size, args.noise == "on", args.force,
                             _progress(show, "frames"), domain=domain)
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
