@@ -1,0 +1,292 @@
+"""Does `semarflow adapt` help on a camera the bundled model was not trained on?
+
+"Your fleet", simulated: drives from the generator through another camera and light
+(training.synth.CaptureDomain: focal length, mounting height and pitch, colour cast,
+exposure, dusk), recorded as bags exactly as `semarflow synth --bag` writes them.
+
+1. renders training bags, held-out validation bags (ground truth inside, used only to
+   log EPE beside the no-GT score) and held-out test drives with ground truth (KITTI
+   benchmark layout) of that domain into WORK (skipped when already there);
+2. scores the bundled model on the test drives (EPE / Fl, benchmarks/accuracy_synth_val.py's
+   evaluation, network input 128 x 384);
+3. runs `semarflow adapt` on the training bags (held-out bags via --val-bag) for --minutes
+   of wall-clock time, keeping a checkpoint and validating every --every iterations;
+4. scores the checkpoints reached after 15, 30, 60 minutes (as given) and best.pt on the
+   test drives, and checks whether the no-GT score ranks the checkpoints as EPE does
+   (Spearman correlation over the validation steps, with the bundled model as step 0).
+
+    python benchmarks/adapt_domain_shift.py --work runs/adapt_bench --minutes 15,30,60
+    python benchmarks/adapt_domain_shift.py --work runs/adapt_bench --report-only
+
+Prints a Markdown table and writes WORK/report.json. Nothing else runs meanwhile for
+honest minutes (docs/training.md, "Adapting to your camera").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from accuracy_synth_val import evaluate, model_method
+
+from semarflow_core.dataset_layout import FlowBenchmarkLayout, frame_name
+from semarflow_core.fileutil import atomic_write
+from training.synth import CaptureDomain
+
+INPUT = (128, 384)  # the bundled model's and the adapt recipe's network size
+SEEDS = {"train": 500_000, "val": 510_000, "test": 520_000}  # outside synth's training
+# and evaluation seeds (synth-val: 1,000,000..)
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--work", type=Path, required=True, help="working directory (reused)")
+    p.add_argument("--minutes", default="15,30,60", help="checkpoints to score, comma list")
+    p.add_argument("--every", type=int, default=10, help="keep + validate every N iterations")
+    p.add_argument("--train-bags", type=int, default=8)
+    p.add_argument("--val-bags", type=int, default=2)
+    p.add_argument("--test-drives", type=int, default=6)
+    p.add_argument("--length", type=int, default=40, help="frames per training / val bag")
+    p.add_argument("--test-length", type=int, default=21, help="frames per test drive")
+    p.add_argument("--size", default="256x832", help="camera image size HxW")
+    p.add_argument("--focal-scale", type=float, default=0.7)
+    p.add_argument("--camera-height", type=float, default=2.3)
+    p.add_argument("--camera-pitch", type=float, default=5.0)
+    p.add_argument("--color-cast", default="1.1,1.0,0.8")
+    p.add_argument("--exposure", type=float, default=0.75)
+    p.add_argument("--dusk", type=float, default=0.7)
+    p.add_argument("--jobs", type=int, default=2, help="render processes")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   help="extra `semarflow adapt --set` overrides")
+    p.add_argument("--report-only", action="store_true",
+                   help="score an existing WORK/run without training")
+    return p.parse_args()
+
+
+def domain_of(args: argparse.Namespace) -> CaptureDomain:
+    return CaptureDomain(focal_scale=args.focal_scale, camera_height=args.camera_height,
+                         pitch_deg=args.camera_pitch,
+                         color_cast=tuple(float(v) for v in args.color_cast.split(",")),
+                         exposure=args.exposure, dusk=args.dusk)
+
+
+# ------------------------------------------------------------------------------ data
+def _bag_job(path: str, seed: int, length: int, size: tuple[int, int], domain: dict) -> str:
+    from semarflow_ros.commands.synth import write_sequence_bag
+
+    write_sequence_bag(Path(path), seed, length, size, False, False, None,
+                       domain=CaptureDomain.from_dict(domain))
+    return path
+
+
+def _test_job(root: str, seed: int, first: int, length: int, size: tuple[int, int],
+              domain: dict) -> int:
+    """Every second pair of a drive into the benchmark layout (ids first, first + 1, ...)."""
+    from semarflow_core.flow_io import write_kitti_png
+    from training.synth import render_sequence
+    from training.synth.writers import write_png
+
+    lay = FlowBenchmarkLayout(root)
+    prev, n = None, 0
+    for item in render_sequence(seed, length, size, with_flow=True,
+                                domain=CaptureDomain.from_dict(domain)):
+        if prev is not None and item["index"] % 2 == 0:
+            pid = frame_name(first + n)
+            write_png(lay.image_path(pid, 10), prev["image"])
+            write_png(lay.image_path(pid, 11), item["image"])
+            write_png(lay.semantic_path(pid, 10), prev["semantic"])
+            write_png(lay.semantic_path(pid, 11), item["semantic"])
+            write_kitti_png(lay.flow_noc_path(pid), item["flow"], item["valid_noc"])
+            write_png(lay.obj_map_path(pid), item["obj_map"])
+            write_kitti_png(lay.flow_occ_path(pid), item["flow"], item["valid_occ"])
+            n += 1
+        prev = item
+    return n
+
+
+def driving_seeds(first: int, count: int, min_speed: float = 3.0) -> list[int]:
+    """The first `count` seeds from `first` whose ego vehicle drives (a fleet records
+    while driving; a standing camera teaches flow nothing)."""
+    from training.synth import generate_scene
+
+    seeds, seed = [], first
+    while len(seeds) < count:
+        if generate_scene(seed).ego.speed >= min_speed:
+            seeds.append(seed)
+        seed += 1
+    return seeds
+
+
+def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, list[Path]]:
+    size = tuple(int(v) for v in args.size.split("x"))
+    dom = domain.to_dict()
+    jobs, bags = [], {"train": [], "val": []}
+    for kind, count in (("train", args.train_bags), ("val", args.val_bags)):
+        for seed in driving_seeds(SEEDS[kind], count):
+            path = args.work / "bags" / kind / f"drive_{seed}"
+            bags[kind].append(path)
+            if not path.exists():
+                jobs.append((_bag_job, (str(path), seed, args.length, size, dom)))
+    test = args.work / "test"
+    test_seeds = driving_seeds(SEEDS["test"], args.test_drives)
+    if not (test / "meta.json").is_file():
+        per = (args.test_length - 1) // 2
+        for i, seed in enumerate(test_seeds):
+            jobs.append((_test_job, (str(test), seed, i * per, args.test_length, size, dom)))
+    if jobs:
+        print(f"rendering {len(jobs)} drives ...", flush=True)
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for fut in [pool.submit(fn, *a) for fn, a in jobs]:
+                fut.result()
+        if not (test / "meta.json").is_file():
+            FlowBenchmarkLayout(test).write_meta({"domain": dom, "size": list(size),
+                                                  "seeds": test_seeds,
+                                                  "pairs": "every second pair of each drive"})
+    return bags
+
+
+# ------------------------------------------------------------------------ adapting
+def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: float) -> None:
+    run = args.work / "run"
+    cmd = [sys.executable, "-m", "semarflow_ros.cli", "adapt", *map(str, bags["train"]),
+           *[a for b in bags["val"] for a in ("--val-bag", str(b))], "--out", str(run),
+           "--max-iters", "100000", "--set", "optim.iters=100000",
+           "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
+           "--set", f"run.val_every={args.every}", "--no-progress"]
+    for o in args.overrides:
+        cmd += ["--set", o]
+    log = args.work / "adapt.log"
+    print(f"adapting for {minutes:g} min (log: {log}) ...", flush=True)
+    with open(log, "a") as fh:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+        start = time.monotonic()
+        while proc.poll() is None:
+            cfg = run / "config.yaml"  # written right before the first iteration
+            began = cfg.is_file() and cfg.stat().st_mtime
+            if began and time.time() - began > minutes * 60 + 30:
+                proc.send_signal(signal.SIGINT)  # the trainer keeps its last checkpoints
+                proc.wait(600)
+                break
+            if time.monotonic() - start > minutes * 60 + 3600:
+                proc.kill()
+                raise SystemExit("error: adapt did not start training within an hour")
+            time.sleep(5)
+    if not list((run / "checkpoints").glob("iter_*.pt")):
+        raise SystemExit(f"error: adapt produced no checkpoints; see {log}")
+
+
+# ------------------------------------------------------------------------- scoring
+def score(ckpt: Path | None, test: Path) -> dict:
+    res = evaluate(FlowBenchmarkLayout(test), model_method(ckpt and str(ckpt), "fp32", INPUT))
+    return {k: res[k] for k in ("EPE_all", "Fl_all", "EPE_noc", "Fl_noc", "pairs")}
+
+
+def bundled_nogt(run: Path) -> dict:
+    """The no-GT score (and GT EPE) of the bundled model on the held-out bags: step 0."""
+    import torch
+
+    from semarflow_core.checkpoint import load_checkpoint
+    from semarflow_core.model import one_hot_labels
+    from training.config import load_config
+    from training.nogt_validation import build_nogt_dataset, evaluate_nogt
+
+    cfg = load_config(run / "config.yaml")
+    spec = dict(cfg["data"]["val"][0])
+    spec.pop("name", None)
+    model = load_checkpoint(cfg["model"]["init"]).build_model()
+    ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
+    return evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels,
+                         limit=int(cfg["run"]["val_max_pairs"]))
+
+
+def report(args: argparse.Namespace, marks: list[float]) -> dict:
+    from scipy.stats import spearmanr
+
+    from semarflow_core.checkpoint import load_checkpoint
+
+    run, test = args.work / "run", args.work / "test"
+    t0 = (run / "config.yaml").stat().st_mtime
+    kept = sorted(run.glob("checkpoints/iter_*.pt"))
+    elapsed = {int(p.stem.split("_")[1]): p.stat().st_mtime - t0 for p in kept}
+    print(f"scoring the bundled model and {len(kept)} checkpoints on {test} ...", flush=True)
+    rows = {0: {"minutes": 0.0, **score(None, test)}}
+    for p in kept:
+        it = int(p.stem.split("_")[1])
+        rows[it] = {"minutes": elapsed[it] / 60, **score(p, test)}
+    vals = {0: bundled_nogt(run)}
+    for line in (run / "metrics.jsonl").read_text().splitlines():
+        rec = json.loads(line)
+        if "validation" in rec:
+            vals[rec["iteration"]] = {k.split("/", 1)[1]: v for k, v in rec["validation"].items()}
+    steps = sorted(set(vals) & set(rows))
+    nogt = [vals[s]["census_fb"] for s in steps]
+    rho_test = spearmanr(nogt, [rows[s]["EPE_all"] for s in steps]).statistic
+    rho_val = (spearmanr(nogt, [vals[s]["EPE_all"] for s in steps]).statistic
+               if all("EPE_all" in vals[s] for s in steps) else None)
+    best_meta = load_checkpoint(run / "checkpoints" / "best.pt").metadata
+    best_it = int(best_meta["iteration"])
+    best_epe = min(r["EPE_all"] for it, r in rows.items() if it)
+    base = rows[0]
+    at = {}
+    for m in marks:
+        its = [it for it in rows if it and rows[it]["minutes"] <= m * 1.02]
+        if its:
+            it = max(its)
+            at[f"{m:g} min"] = {"iteration": it, "s_per_it": rows[it]["minutes"] * 60 / it,
+                                **rows[it], "EPE_change_pct": 100 * (rows[it]["EPE_all"] /
+                                                                     base["EPE_all"] - 1)}
+    out = {
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                    "load_avg_at_report": os.getloadavg()},
+        "domain": domain_of(args).to_dict(), "bundled": base, "after": at,
+        "best_pt": {"iteration": best_it, **rows.get(best_it, {}),
+                    "picked_by": best_meta.get("best"),
+                    "EPE_vs_best_checkpoint_pct": 100 * (rows[best_it]["EPE_all"] / best_epe - 1)
+                    if best_it in rows else None},
+        "spearman_nogt_vs_test_EPE": rho_test, "spearman_nogt_vs_val_EPE": rho_val,
+        "steps": [{"iteration": s, "census_fb": vals[s]["census_fb"],
+                   "fb_pass": vals[s]["fb_pass"], "val_EPE": vals[s].get("EPE_all"),
+                   "test_EPE": rows[s]["EPE_all"], "minutes": rows[s]["minutes"]}
+                  for s in steps],
+    }
+    with atomic_write(args.work / "report.json") as tmp:
+        tmp.write_text(json.dumps(out, indent=2))
+    print("\n| model | minutes | iterations | s/it | EPE_all | Fl_all | EPE change |")
+    print("|---|---|---|---|---|---|---|")
+    print(f"| bundled | 0 | 0 | - | {base['EPE_all']:.2f} | {base['Fl_all']:.2f} | - |")
+    for name, r in at.items():
+        print(f"| adapt {name} | {r['minutes']:.1f} | {r['iteration']} | {r['s_per_it']:.1f} | "
+              f"{r['EPE_all']:.2f} | {r['Fl_all']:.2f} | {r['EPE_change_pct']:+.1f} % |")
+    b = out["best_pt"]
+    if b["EPE_vs_best_checkpoint_pct"] is not None:
+        print(f"| best.pt (no-GT pick) | {b['minutes']:.1f} | {best_it} | - | "
+              f"{b['EPE_all']:.2f} | {b['Fl_all']:.2f} | "
+              f"{b['EPE_vs_best_checkpoint_pct']:+.1f} % vs the best checkpoint by EPE |")
+    print(f"\nSpearman(no-GT census_fb, test EPE) over {len(steps)} validation steps: "
+          f"{rho_test:.3f}" + (f"; vs held-out-bag EPE: {rho_val:.3f}" if rho_val is not None
+                                else ""))
+    return out
+
+
+def main() -> int:
+    args = parse_args()
+    marks = [float(v) for v in args.minutes.split(",")]
+    args.work.mkdir(parents=True, exist_ok=True)
+    bags = render_data(args, domain_of(args))
+    if not args.report_only and not (args.work / "run" / "checkpoints").is_dir():
+        run_adapt(args, bags, max(marks))
+    report(args, marks)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
