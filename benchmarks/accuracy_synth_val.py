@@ -8,6 +8,7 @@ including the per-class table and each pair's EPE-all / Fl-all / Fl-fg.
 
     python benchmarks/accuracy_synth_val.py BENCH_DIR [--checkpoint NAME=PATH ...]
         [--methods zero,dis_fast,dis_medium,farneback,model] [--out report.json]
+    python benchmarks/accuracy_synth_val.py --kitti KITTI_TRAINING_DIR [--camera image_0]
     python benchmarks/accuracy_synth_val.py --from-json a.json b.json --per-class \
         [--compare "A:B" ...]     # tables of earlier reports, merged; nothing is re-run
 
@@ -85,6 +86,27 @@ def _read_mono(path: Path) -> np.ndarray:
     return arr
 
 
+def _read_labels_or_blank(layout, pid: str, frame: int, shape: tuple[int, int]) -> np.ndarray:
+    """The pair's label map, or all ignore (255) where the benchmark has none (real KITTI)."""
+    path = layout.semantic_path(pid, frame)
+    if path is None or not path.is_file():
+        return np.full(shape, 255, np.uint8)
+    return _read_mono(path)
+
+
+def _read_gt(layout, pid: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(flow, valid, valid_noc): flow_occ when the pair has it, else flow_noc for both."""
+    occ_path, noc_path = layout.flow_occ_path(pid), layout.flow_noc_path(pid)
+    noc_flow, noc = (flow_io.read_flow(noc_path) if noc_path is not None and noc_path.is_file()
+                     else (None, None))
+    if occ_path is not None and occ_path.is_file():
+        gt, valid = flow_io.read_flow(occ_path)
+        return gt, valid, noc
+    if noc_flow is None:
+        raise SystemExit(f"error: pair {pid}: no flow_occ or flow_noc ground truth")
+    return noc_flow, noc, noc
+
+
 SEMANTICS = ("true", "shuffled", "blank")
 
 
@@ -102,19 +124,18 @@ def evaluate(layout: FlowBenchmarkLayout, fn: FlowFn, limit: int | None = None,
     for n, pid in enumerate(ids):
         img1 = _read_rgb(layout.image_path(pid, 10))
         img2 = _read_rgb(layout.image_path(pid, 11))
-        s1 = _read_mono(layout.semantic_path(pid, 10))
-        s2 = _read_mono(layout.semantic_path(pid, 11))
+        s1, s2 = (_read_labels_or_blank(layout, pid, f, img1.shape[:2]) for f in (10, 11))
         given = (s1, s2)
         if semantics == "shuffled":
             other = all_ids[(n + 1) % len(all_ids)]
-            given = tuple(cv2.resize(_read_mono(layout.semantic_path(other, f)),
+            given = tuple(cv2.resize(_read_labels_or_blank(layout, other, f, s1.shape),
                                      s1.shape[::-1], interpolation=cv2.INTER_NEAREST)
                           for f in (10, 11))
         elif semantics == "blank":
             given = (np.full_like(s1, 255), np.full_like(s2, 255))
-        gt, valid = flow_io.read_flow(layout.flow_occ_path(pid))
-        _, noc = flow_io.read_flow(layout.flow_noc_path(pid))
-        obj = _read_mono(layout.obj_map_path(pid))
+        gt, valid, noc = _read_gt(layout, pid)
+        obj_path = layout.obj_map_path(pid)
+        obj = _read_mono(obj_path) if obj_path is not None and obj_path.is_file() else None
         t0 = time.perf_counter()
         pred = fn(img1, img2, *given)
         seconds.append(time.perf_counter() - t0)
@@ -128,7 +149,7 @@ def evaluate(layout: FlowBenchmarkLayout, fn: FlowFn, limit: int | None = None,
 PER_PAIR = ("EPE_all", "Fl_all", "Fl_fg")
 
 
-COLUMNS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg")
+COLUMNS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_noc", "Fl_fg", "Fl_bg")
 
 
 def markdown_table(rows: dict[str, dict]) -> str:
@@ -236,6 +257,13 @@ def main() -> int:
                         help="label maps given to the models: comma list of true, shuffled "
                              "(another pair's), blank (all ignore); tests how much a trained "
                              "model relies on its semantic input")
+    parser.add_argument("--kitti", action="store_true",
+                        help="BENCH_DIR is a real KITTI 2012/2015 training folder (image_0, "
+                             "colored_0 or image_2; flow_occ and/or flow_noc; no semantic maps "
+                             "= all ignore; pairs without flow_occ are scored on flow_noc)")
+    parser.add_argument("--camera", default="auto",
+                        help="with --kitti: image_2, colored_0, image_0 (grey, given as RGB) "
+                             "or auto (the first holding every pair)")
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, help="write the full JSON report here")
@@ -250,7 +278,8 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
-    layout = FlowBenchmarkLayout(args.bench)
+    layout = (FlowBenchmarkLayout.kitti(args.bench, args.camera) if args.kitti
+              else FlowBenchmarkLayout(args.bench))
     sem_modes = args.semantics.split(",")
     if any(m not in SEMANTICS for m in sem_modes):
         parser.error(f"--semantics: choose from {', '.join(SEMANTICS)}")
@@ -287,6 +316,7 @@ def main() -> int:
     print_tables(rows, args.per_class, args.compare)
     if args.out:
         report = {"benchmark": str(args.bench), "pairs": len(layout.pair_ids()[: args.limit]),
+                  "camera": layout.image_dir,
                   "machine": f"{platform.processor() or platform.machine()}, "
                              f"{torch.get_num_threads()} threads", "results": rows}
         with atomic_write(args.out) as tmp:

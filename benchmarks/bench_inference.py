@@ -1,179 +1,162 @@
-"""Speed study of SemARFlow inference on CPU: each optimisation step against the
-released implementation's way of running (eager fp32, NCHW, pure-PyTorch correlation
-looping over the 81 displacements, all five outputs upsampled).
+"""CPU inference speed of every engine and precision against the released network's
+forward as released, all timed in the same process.
 
-Every configuration is timed in the same process, interleaved round by round so that
-background load hits all of them alike; ratios are given for median and minimum wall
-time (the minimum is the most robust on a shared machine) and median CPU time.
+Baseline `released`: the released SemARFlow forward pass as the release runs it (eager
+fp32, NCHW, pure-PyTorch correlation looping over the 81 displacements, one direction,
+all five outputs upsampled), in the independent functional statement of it that
+tests/test_model.py checks our network against (`ref_forward`), fed the bundled model's
+weights. Our paths (finest output only, the estimator's way):
+  torch_fp32 / torch_bf16     PyTorch, channels-last, fused conv + LeakyReLU
+  onnxruntime                 the ONNX export on ONNX Runtime (fp32)
+  openvino_fp32 / _bf16       the ONNX export compiled by OpenVINO (uint8 inputs in graph)
+  estimate                    `FlowEstimator.estimate` with the defaults (engine and
+                              precision auto) on uint8 frames: the node's path end to end
+Configurations are interleaved round by round so background load hits all of them alike;
+ratios are against `released` for median and minimum wall time and median CPU time. The
+input is a synth-val scene (seed 1,000,000) rendered at the network size; "|d| vs
+torch_fp32" is the mean flow difference (px) against our torch fp32 output on it.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_inference.py --size 256x832 --threads 2
+    nice .venv/bin/python benchmarks/bench_inference.py --size 256x832 --threads 2
 """
 
 from __future__ import annotations
 
 import os
 
-# as in the product (semarflow_core.model): all configurations, the release's included,
-# run with sleeping idle OpenMP threads; export OMP_WAIT_POLICY=ACTIVE to compare spinning
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as in the product (before torch loads)
 
 import argparse
-import contextlib
 import json
 import statistics
 import sys
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
-import torch.nn.functional as F
 
-from semarflow_core.estimator import DTYPES, prepare_for_inference
-from semarflow_core.model import ModelConfig, build_model, one_hot_labels
-from semarflow_core.model import semarflow as semarflow_module
-
-
-def release_correlation(x1: torch.Tensor, x2: torch.Tensor, radius: int = 4) -> torch.Tensor:
-    """The release's pure-PyTorch correlation (81 shifted products; reference only)."""
-    _, _, h, w = x1.shape
-    x2 = F.pad(x2, [radius] * 4)
-    d = 2 * radius + 1
-    return torch.cat([(x1 * x2[:, :, i:i + h, j:j + w]).mean(1, keepdim=True)
-                      for i in range(d) for j in range(d)], 1)
+REPO = Path(__file__).resolve().parents[1]
+STEPS = ("released", "torch_fp32", "torch_bf16", "onnxruntime", "openvino_fp32",
+         "openvino_bf16", "estimate")
 
 
-@contextlib.contextmanager
-def patched_correlation(fn):
-    old = semarflow_module.correlation
-    semarflow_module.correlation = fn
-    try:
-        yield
-    finally:
-        semarflow_module.correlation = old
+def _released_forward():
+    """tests/test_model.py's re-statement of the released forward (the test suite checks
+    our network against it operation by operation, so it is the release's computation)."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from test_model import ref_forward
+
+    return ref_forward
 
 
-def make_inputs(h: int, w: int, channels_last: bool):
-    g = torch.Generator().manual_seed(0)
-    img1 = torch.rand(1, 3, h, w, generator=g)
-    img2 = torch.roll(img1, 3, dims=3)
-    lab = torch.randint(0, 19, (1, h, w), generator=g)
-    sem1, sem2 = one_hot_labels(lab), one_hot_labels(torch.roll(lab, 3, dims=2))
-    xs = [img1, img2, sem1, sem2]
-    if channels_last:
-        xs = [x.contiguous(memory_format=torch.channels_last) for x in xs]
-    return xs
+def build_steps(ckpt, size: tuple[int, int], threads: int, wanted: list[str]) -> dict:
+    """name -> callable returning the finest forward flow (1 x 2 x h x w, numpy)."""
+    from semarflow_core.engines.torch_engine import DTYPES, prepare_for_inference
+    from semarflow_core.estimator import FlowEstimator
+    from semarflow_core.model import one_hot_labels
+    from training.synth.api import SYNTH_VAL, render_pair
+
+    pair = render_pair(SYNTH_VAL.seeds[0], size, noise=False)
+    u8 = (pair["image1"], pair["image2"])
+    labs = (pair["sem1"].astype(np.uint8), pair["sem2"].astype(np.uint8))
+    imgs = [torch.from_numpy(i).permute(2, 0, 1)[None].float() / 255 for i in u8]
+    sems = [one_hot_labels(torch.from_numpy(lab)[None]) for lab in labs]
+    steps = {}
+    if "released" in wanted:
+        ref_forward = _released_forward()
+        sd = {k: v.float() for k, v in ckpt.state_dict.items()}
+        learned = ckpt.config.learned_upsampler
+        steps["released"] = lambda: ref_forward(sd, imgs[0], imgs[1], *sems,
+                                                learned=learned)[0].numpy()
+    for prec in ("fp32", "bf16"):
+        if f"torch_{prec}" not in wanted:
+            continue
+        model = prepare_for_inference(ckpt.build_model(), "cpu", prec)
+        xs = [x.to(DTYPES[prec]).contiguous(memory_format=torch.channels_last)
+              for x in (*imgs, *sems)]
+        steps[f"torch_{prec}"] = _torch_step(model, xs)
+    graph = {"onnxruntime": ("onnxruntime", "fp32"), "openvino_fp32": ("openvino", "fp32"),
+             "openvino_bf16": ("openvino", "bf16")}
+    for name, (engine, prec) in graph.items():
+        if name in wanted:
+            est = FlowEstimator(ckpt, "cpu", prec, size, engine=engine, threads=threads)
+            steps[name] = (lambda s: lambda: s.infer(*u8, *labs))(est.session)
+    if "estimate" in wanted:
+        est = FlowEstimator(ckpt, "cpu", input_size=size, threads=threads)
+        steps["estimate"] = lambda: est.estimate(*u8, *labs).forward.transpose(2, 0, 1)[None]
+        steps["estimate"].chosen = f"{est.engine} {est.precision}"
+    return steps
+
+
+def _torch_step(model, xs):
+    return lambda: model(*xs, finest_only=True)["flows_fw"][0].float().numpy()
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--size", default="256x832")
+    ap.add_argument("--size", default="256x832", help="network size HxW")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--variant", default="final")
-    ap.add_argument("--steps", default="release,corr,finest,cl,cl_fused,bf16,bf16_fused,"
-                                       "onnxruntime")
+    ap.add_argument("--checkpoint", default=None, help="default: the bundled model")
+    ap.add_argument("--steps", default=",".join(STEPS))
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    from semarflow_core.checkpoint import load_checkpoint
+    from semarflow_core.estimator import DEFAULT_CHECKPOINT
+
     torch.set_num_threads(args.threads)
-    h, w = (int(v) for v in args.size.lower().split("x"))
-    cfg = ModelConfig.from_name(args.variant)
-    torch.manual_seed(0)
-    model = build_model(cfg).eval()
-
-    def product(precision: str, fuse: bool, channels_last: bool = True, compile: bool = False):
-        m = build_model(cfg)
-        m.load_state_dict(model.state_dict())
-        m = prepare_for_inference(m, "cpu", precision, fuse=fuse, compile=compile)
-        if not channels_last:
-            m = m.to(memory_format=torch.contiguous_format)
-        xs = make_inputs(h, w, channels_last)
-        xs = [x.to(DTYPES[precision]) for x in xs]
-        return lambda: _run(m, xs, None, True)
-
-    nchw = make_inputs(h, w, False)
-    steps = {
-        # the release's way: NCHW fp32, loop correlation, all five outputs upsampled
-        "release": lambda: _run(model, nchw, release_correlation, False),
-        "corr": lambda: _run(model, nchw, None, False),      # + tiled matmul correlation
-        "finest": lambda: _run(model, nchw, None, True),     # + upsample output 0 only
-        "nchw_fused": product("fp32", True, channels_last=False),
-        "cl": product("fp32", False),                        # + channels-last memory
-        "cl_fused": product("fp32", True),                   # + oneDNN conv+LeakyReLU
-        "bf16": product("bf16", False),                      # + bf16 weights (AMX)
-        "bf16_fused": product("bf16", True),                 # everything (the product)
-    }
-    if "compiled" in args.steps:  # torch.compile with frozen weights (compiles for minutes)
-        steps["compiled"] = product("fp32", False, compile=True)
-    wanted = args.steps.split(",")
-    if "onnxruntime" in wanted:
-        steps["onnxruntime"] = _ort_runner(model, nchw, h, w, args.threads)
-    times = {k: [] for k in wanted if k in steps}
-    cpu = {k: [] for k in times}
-    outputs = {k: steps[k]() for k in times}  # warm-up (and outputs for accuracy)
-    for k in times:
-        steps[k]()
-    for _ in range(args.rounds):
-        for k in times:
-            t0, c0 = time.perf_counter(), time.process_time()
+    size = tuple(int(v) for v in args.size.lower().split("x"))
+    ckpt = load_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT)
+    wanted = [s for s in args.steps.split(",") if s]
+    unknown = set(wanted) - set(STEPS)
+    if unknown:
+        ap.error(f"unknown steps {sorted(unknown)}; choose from {','.join(STEPS)}")
+    steps = build_steps(ckpt, size, args.threads, wanted)
+    torch.set_num_threads(args.threads)  # (importing the reference resets it)
+    times = {k: [] for k in wanted}
+    cpu = {k: [] for k in wanted}
+    with torch.inference_mode():
+        outputs = {k: steps[k]() for k in wanted}  # warm-up, and the outputs compared
+        for k in wanted:
             steps[k]()
-            times[k].append(time.perf_counter() - t0)
-            cpu[k].append(time.process_time() - c0)
-    first = next(iter(times))
-    ref, base = outputs[first], statistics.median(times[first])
-    base_cpu = statistics.median(cpu[first])
+        for _ in range(args.rounds):
+            for k in wanted:
+                t0, c0 = time.perf_counter(), time.process_time()
+                steps[k]()
+                times[k].append(time.perf_counter() - t0)
+                cpu[k].append(time.process_time() - c0)
+    base = wanted[0]
+    ref = outputs.get("torch_fp32", outputs[base])
     rows = {}
     for k, ts in times.items():
-        med, med_cpu = statistics.median(ts), statistics.median(cpu[k])
-        epe = (outputs[k].float() - ref.float()).norm(dim=1).mean().item()
-        # CPU time (all threads) is the fairer measure on a shared, contended machine
-        rows[k] = {"median_ms": med * 1e3, "speedup": base / med,
-                   "cpu_ms": med_cpu * 1e3, "cpu_speedup": base_cpu / med_cpu,
-                   "min_ms": min(ts) * 1e3, "min_speedup": min(times[first]) / min(ts),
-                   "epe_vs_first": epe}
-    mag = ref.float().norm(dim=1).mean().item()
+        rows[k] = {
+            "median_ms": statistics.median(ts) * 1e3, "min_ms": min(ts) * 1e3,
+            "cpu_ms": statistics.median(cpu[k]) * 1e3,
+            "speedup": statistics.median(times[base]) / statistics.median(ts),
+            "min_speedup": min(times[base]) / min(ts),
+            "cpu_speedup": statistics.median(cpu[base]) / statistics.median(cpu[k]),
+            "pairs_per_s": 1.0 / statistics.median(ts),
+            "d_vs_torch_fp32": float(np.linalg.norm(outputs[k] - ref, axis=1).mean()),
+        }
+        if hasattr(steps[k], "chosen"):
+            rows[k]["chosen"] = steps[k].chosen
+    info = {"size": args.size, "threads": args.threads, "rounds": args.rounds,
+            "baseline": base, "checkpoint": str(args.checkpoint or "bundled"),
+            "mean_flow_px": float(np.linalg.norm(ref, axis=1).mean()),
+            "omp_wait_policy": os.environ["OMP_WAIT_POLICY"], "steps": rows}
     if args.json:
-        print(json.dumps({"size": args.size, "threads": args.threads, "steps": rows,
-                          "mean_flow_px": mag,
-                          "omp_wait_policy": os.environ["OMP_WAIT_POLICY"]}))
-    else:
-        print(f"size {args.size}, {args.threads} threads, {args.rounds} rounds, "
-              f"variant {args.variant}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, "
-              f"mean |flow| of {first}: {mag:.2f} px")
-        for k, r in rows.items():
-            print(f"  {k:<12} median {r['median_ms']:7.1f} ms x{r['speedup']:5.2f}  "
-                  f"min {r['min_ms']:7.1f} ms x{r['min_speedup']:5.2f}  "
-                  f"cpu {r['cpu_ms']:7.1f} ms x{r['cpu_speedup']:5.2f}  "
-                  f"EPE vs {first}: {r['epe_vs_first']:.4f} px")
+        print(json.dumps(info))
+        return 0
+    print(f"size {args.size}, {args.threads} threads, {args.rounds} rounds, baseline {base}, "
+          f"mean |flow| {info['mean_flow_px']:.2f} px")
+    for k, r in rows.items():
+        extra = f"  ({r['chosen']})" if "chosen" in r else ""
+        print(f"  {k:<14} median {r['median_ms']:7.1f} ms x{r['speedup']:5.2f}  "
+              f"min {r['min_ms']:7.1f} ms x{r['min_speedup']:5.2f}  "
+              f"cpu {r['cpu_ms']:7.1f} ms x{r['cpu_speedup']:5.2f}  "
+              f"{r['pairs_per_s']:5.1f}/s  |d| vs torch_fp32 {r['d_vs_torch_fp32']:.4f} px"
+              + extra)
     return 0
-
-
-def _run(model, xs, corr, finest_only):
-    with torch.inference_mode():
-        if corr is not None:
-            with patched_correlation(corr):
-                return model(*xs, finest_only=finest_only)["flows_fw"][0]
-        return model(*xs, finest_only=finest_only)["flows_fw"][0]
-
-
-def _ort_runner(model, xs, h, w, threads):
-    import tempfile
-
-    import numpy as np
-    import onnxruntime as ort
-
-    from semarflow_core.model.export import export_onnx
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = f"{tmp}/model.onnx"
-        export_onnx(model, path, (h, w))
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
-    feeds = {}
-    names = [i.name for i in sess.get_inputs()]
-    lab = [x.argmax(1).numpy().astype(np.int64) for x in xs[2:]]
-    for name, arr in zip(names, [xs[0].numpy(), xs[1].numpy(), *lab]):
-        feeds[name] = arr
-    return lambda: torch.from_numpy(sess.run(None, feeds)[0])
 
 
 if __name__ == "__main__":

@@ -45,7 +45,8 @@ def one_run(profile: str, frames: int, rate: float, tmp: Path) -> int:
     node = subprocess.Popen(
         [sys.executable, "-m", "semarflow_ros.flow_node", "--ros-args", "-r", f"__ns:={ns}",
          "-p", f"checkpoint:={ck}",
-         "-p", "device:=cpu", "-p", "input_height:=64", "-p", "input_width:=128"],
+         "-p", "device:=cpu", "-p", "input_height:=64", "-p", "input_width:=128",
+         "-p", "engine:=torch"],
         env=node_env, cwd=REPO, stdout=log.open("w"), stderr=subprocess.STDOUT)
     consumer = subprocess.Popen([sys.executable, peers, "consumer", f"{ns}/flow", str(result),
                                  "240", str(ready)], env=peer_env, cwd=REPO)

@@ -122,11 +122,40 @@ class SequenceLayout:
         return list(self.read_meta().get("sequences", []))
 
 
-class FlowBenchmarkLayout:
-    """Paths of a KITTI-2015-style flow benchmark directory."""
+KITTI_CAMERAS = ("image_2", "colored_0", "image_0")  # 2015 colour, 2012 colour, 2012 grey
 
-    def __init__(self, root: str | os.PathLike[str]) -> None:
+
+class FlowBenchmarkLayout:
+    """Paths of a KITTI-style flow benchmark directory (KITTI 2015 layout by default).
+
+    `image_dir` is the camera directory (``image_2``; KITTI 2012: ``colored_0`` or the grey
+    ``image_0``); `gt_dirs` the ground-truth directories whose files define the pairs."""
+
+    def __init__(self, root: str | os.PathLike[str], image_dir: str = "image_2",
+                 gt_dirs: tuple[str, ...] = ("flow_occ",)) -> None:
         self.root = Path(root)
+        self.image_dir = image_dir
+        self.gt_dirs = gt_dirs
+
+    @classmethod
+    def kitti(cls, root: str | os.PathLike[str], camera: str = "auto") -> FlowBenchmarkLayout:
+        """A KITTI 2012 / 2015 training folder: pairs with ``flow_occ`` or ``flow_noc``;
+        camera ``auto`` = the first of image_2, colored_0, image_0 holding every pair."""
+        root = Path(root)
+        probe = cls(root, gt_dirs=("flow_occ", "flow_noc"))
+        ids = probe.pair_ids()
+        if camera == "auto":
+            for cam in KITTI_CAMERAS:
+                if ids and all((root / cam / f"{i}_{f}.png").is_file()
+                               for i in ids for f in (10, 11)):
+                    camera = cam
+                    break
+            else:
+                raise DatasetError(f"{root}: no camera directory ({', '.join(KITTI_CAMERAS)}) "
+                                   "holds both frames of every ground-truth pair")
+        elif camera not in KITTI_CAMERAS:
+            raise DatasetError(f"camera must be auto or one of {KITTI_CAMERAS}, got {camera!r}")
+        return cls(root, camera, ("flow_occ", "flow_noc"))
 
     @property
     def meta_path(self) -> Path:
@@ -134,7 +163,7 @@ class FlowBenchmarkLayout:
 
     def image_path(self, pair_id: str, frame: int) -> Path:
         """Frame 10 (first) or 11 (second) of pair `pair_id` (e.g. ``000003``)."""
-        return self.root / "image_2" / f"{pair_id}_{frame}.png"
+        return self.root / self.image_dir / f"{pair_id}_{frame}.png"
 
     def flow_occ_path(self, pair_id: str) -> Path:
         return self.root / "flow_occ" / f"{pair_id}_10.png"
@@ -149,11 +178,13 @@ class FlowBenchmarkLayout:
         return self.root / "semantic" / f"{pair_id}_{frame}.png"
 
     def pair_ids(self) -> list[str]:
-        """Sorted ids of the pairs that have ground truth (``flow_occ/*_10.png``)."""
-        flow_dir = self.root / "flow_occ"
-        if not flow_dir.is_dir():
-            raise DatasetError(f"{flow_dir}: missing (KITTI-style flow_occ/ directory expected)")
-        return sorted(p.name[: -len("_10.png")] for p in flow_dir.glob("*_10.png"))
+        """Sorted ids of the pairs that have ground truth (``flow_occ/*_10.png``, or in any
+        of `gt_dirs`)."""
+        dirs = [self.root / d for d in self.gt_dirs if (self.root / d).is_dir()]
+        if not dirs:
+            raise DatasetError(f"{self.root / self.gt_dirs[0]}: missing (KITTI-style "
+                               f"{'/'.join(self.gt_dirs)} directory expected)")
+        return sorted({p.name[: -len("_10.png")] for d in dirs for p in d.glob("*_10.png")})
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         data = {"format": BENCHMARK_FORMAT, "version": LAYOUT_VERSION, "label_format": "trainid"}

@@ -10,7 +10,8 @@ from _training_data import frame, make_benchmark, make_sequences
 from semarflow_core.errors import DatasetError
 from semarflow_core.flow_io import write_kitti_png
 from semarflow_core.labels import CAR, SKY
-from training.datasets import CounterSampler, TrainView, build_dataset, read_labels
+from training.datasets import build_dataset, read_labels
+from training.train_stream import CounterSampler, TrainView
 
 SIZE = (64, 128)
 

@@ -81,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
         "keep_every": 0,           # also keep iter_NNNNNNN.pt every N iterations (0 = no)
         "val_every": 5000,
         "val_max_pairs": 0,        # 0 = all
+        "val_at_start": False,     # validate the starting weights too (iteration 0)
         "best_metric": "EPE_all",  # of the first validation set, lower is better
         "log_every": 50,
         "image_every": 1000,

@@ -25,7 +25,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import Dataset
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, SequenceLayout
 from semarflow_core.errors import DatasetError
@@ -284,7 +284,7 @@ class SyntheticPairs(Dataset):
 
     def __init__(self, size, num_pairs: int = 100000, seed_offset: int = 0,
                  noise: bool = True, with_gt: bool = False,
-                 cache_dir: str | Path | None = None) -> None:
+                 cache_dir: str | Path | None = None, evaluation: bool | None = None) -> None:
         try:
             from training.synth import GENERATOR_VERSION, check_training_seeds, render_pair
         except ImportError as exc:
@@ -296,7 +296,8 @@ class SyntheticPairs(Dataset):
         self.seed_offset = int(seed_offset)
         if self.num_pairs < 1:
             raise DatasetError(f"synthetic dataset: num_pairs must be >= 1, got {num_pairs}")
-        if not with_gt:
+        self.evaluation = with_gt if evaluation is None else bool(evaluation)
+        if not self.evaluation:
             try:
                 check_training_seeds(range(self.seed_offset, self.seed_offset + self.num_pairs))
             except Exception as exc:
@@ -386,25 +387,25 @@ class FlowGTDataset(Dataset):
 
 
 def kitti_flow(spec: dict[str, Any], size, semantics: str) -> FlowGTDataset:
-    """KITTI 2012 (colored_0) / 2015 (image_2) flow training set with ground truth."""
+    """KITTI 2012 / 2015 flow training set with ground truth (``camera``: auto, image_2,
+    colored_0 or the grey image_0; pairs with only flow_noc are scored on it)."""
     year = int(spec.get("year", 2015))
     root = _require_dir(Path(spec["root"]), f"KITTI {year} flow training root")
-    cam = "image_2" if year == 2015 else "colored_0"
-    img_dir = _require_dir(root / cam, f"KITTI {year} '{cam}' directory")
-    occ_dir = _require_dir(root / "flow_occ", f"KITTI {year} 'flow_occ' directory")
+    default_cam = "image_2" if year == 2015 else "colored_0"
+    layout = FlowBenchmarkLayout.kitti(root, spec.get("camera", default_cam))
     sem_root = Path(spec["semantic_root"]) if spec.get("semantic_root") else None
-    ids = sorted(p.name[:-7] for p in occ_dir.glob("*_10.png"))
+    ids = layout.pair_ids()
     if not ids:
-        raise DatasetError(f"{occ_dir}: no *_10.png ground-truth files")
+        raise DatasetError(f"{root / 'flow_occ'}: no *_10.png ground-truth files")
     pairs, occ, noc, obj = [], [], [], []
     for i in ids:
-        pa, pb = img_dir / f"{i}_10.png", img_dir / f"{i}_11.png"
+        pa, pb = layout.image_path(i, 10), layout.image_path(i, 11)
         pairs.append((pa, pb, _sem_path(pa, root, sem_root), _sem_path(pb, root, sem_root)))
-        occ.append(occ_dir / f"{i}_10.png")
-        n = root / "flow_noc" / f"{i}_10.png"
+        o, n = layout.flow_occ_path(i), layout.flow_noc_path(i)
+        occ.append(o if o.is_file() else n)
         noc.append(n if n.is_file() else None)
-        o = root / "obj_map" / f"{i}_10.png"
-        obj.append(o if o.is_file() else None)
+        m = layout.obj_map_path(i)
+        obj.append(m if m.is_file() else None)
     base = PairDataset(pairs, size, spec.get("label_format", "labelid"), semantics=semantics,
                        name=f"kitti{year} {root}")
     return FlowGTDataset(base, occ, noc, obj)
@@ -436,18 +437,24 @@ VAL_BUILDERS = {"kitti_flow": kitti_flow, "benchmark": benchmark}
 
 
 def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
-                  validation: bool = False) -> Dataset:
-    """Build a dataset from a config spec (``type`` + options)."""
+                  validation: bool = False, flow_gt: bool = False) -> Dataset:
+    """Build a dataset from a config spec (``type`` + options). `flow_gt`: a training set
+    whose items carry dense ground truth (``flow``, ``valid_occ``) for the supervised loss."""
     kind = spec.get("type")
     try:
         if kind == "concat" and not validation:
-            parts = [build_dataset(d, size, semantics) for d in spec["datasets"]]
+            parts = [build_dataset(d, size, semantics, flow_gt=flow_gt)
+                     for d in spec["datasets"]]
             return ConcatPairs(parts)
         if kind == "synthetic":
             return SyntheticPairs(size, num_pairs=int(spec.get("num_pairs", 100000)),
                                   seed_offset=int(spec.get("seed_offset", 0)),
                                   noise=bool(spec.get("noise", not validation)),
-                                  with_gt=validation, cache_dir=spec.get("cache_dir"))
+                                  with_gt=validation or flow_gt, cache_dir=spec.get("cache_dir"),
+                                  evaluation=validation)
+        if flow_gt:
+            raise DatasetError(f"dataset {kind!r} has no dense ground truth for training: "
+                               "loss.supervised needs a 'synthetic' training dataset")
         builders = VAL_BUILDERS if validation else {**TRAIN_BUILDERS, **VAL_BUILDERS}
         if kind not in builders:
             raise DatasetError(f"unknown dataset type {kind!r} "
@@ -464,62 +471,3 @@ class ConcatPairs(torch.utils.data.ConcatDataset):
         super().__init__(parts)
         self.has_semantics = all(getattr(p, "has_semantics", False) for p in parts)
         self.name = "+".join(getattr(p, "name", "?") for p in parts)
-
-
-# ------------------------------------------------------------------- train sampling
-class TrainView(Dataset):
-    """Infinite, resumable training stream over a dataset.
-
-    Item ``n`` (the global sample counter) is pair ``perm_e[n % N]`` of epoch
-    ``e = n // N`` with a random horizontal flip and frame swap drawn from a generator
-    seeded by (seed, n): the stream is a pure function of n, so resuming at any counter
-    (and any number of workers or ranks) reproduces it exactly.
-    """
-
-    def __init__(self, dataset: Dataset, seed: int, hflip: bool = True, swap: bool = True):
-        self.dataset = dataset
-        self.seed = int(seed)
-        self.hflip, self.swap = hflip, swap
-        self._perm_epoch = -1
-        self._perm: np.ndarray | None = None
-
-    def __len__(self) -> int:  # nominal; the sampler decides what is drawn
-        return len(self.dataset)
-
-    def _index(self, n: int) -> int:
-        size = len(self.dataset)
-        epoch = n // size
-        if epoch != self._perm_epoch:
-            self._perm = np.random.default_rng([self.seed, epoch, 7]).permutation(size)
-            self._perm_epoch = epoch
-        return int(self._perm[n % size])
-
-    def __getitem__(self, n: int) -> dict[str, torch.Tensor]:
-        item = self.dataset[self._index(int(n))]
-        item = {k: item[k] for k in ("img1", "img2", "sem1", "sem2")}
-        rng = np.random.default_rng([self.seed, int(n), 11])
-        flip, swap = rng.random() < 0.5, rng.random() < 0.5
-        if self.hflip and flip:
-            item = {k: v.flip(-1) for k, v in item.items()}
-        if self.swap and swap:
-            item = {"img1": item["img2"], "img2": item["img1"],
-                    "sem1": item["sem2"], "sem2": item["sem1"]}
-        return item
-
-
-class CounterSampler(Sampler):
-    """Yields global sample counters for one rank: batches of `batch` consecutive counters,
-    rank r taking the r-th block of each global batch, starting at global batch `start`."""
-
-    def __init__(self, start_batch: int, batch: int, rank: int = 0, world: int = 1) -> None:
-        self.start_batch, self.batch, self.rank, self.world = start_batch, batch, rank, world
-
-    def __iter__(self):
-        it = self.start_batch
-        while True:
-            base = (it * self.world + self.rank) * self.batch
-            yield from range(base, base + self.batch)
-            it += 1
-
-    def __len__(self) -> int:  # pragma: no cover - infinite
-        return 2**62

@@ -83,6 +83,16 @@ def occlusion_range(flow21: torch.Tensor, threshold: float = RANGE_THRESHOLD) ->
     return (range_map(flow21) < threshold).float()
 
 
+@torch.no_grad()
+def visibility(flow12: torch.Tensor, flow21: torch.Tensor, mode: str = "fb") -> torch.Tensor:
+    """Non-occlusion mask of frame 1 (1 = visible): fw-bw test ("fb") or range map ("range")."""
+    if mode == "fb":
+        return 1.0 - occlusion_fb(flow12, flow21)
+    if mode == "range":
+        return 1.0 - occlusion_range(flow21)
+    raise ValueError(f"occlusion must be 'fb' or 'range', got {mode!r}")
+
+
 def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """(1 - SSIM) / 2 on 3x3 windows (reflection padded), clamped to [0, 1]; same shape as x."""
     c1, c2 = 0.01**2, 0.03**2
@@ -202,13 +212,7 @@ def photometric_loss(
         f12, f21 = f12.float(), f21.float()
         size = tuple(f12.shape[-2:])
         i1, i2 = resize_area(img1, size), resize_area(img2, size)
-        with torch.no_grad():
-            if occlusion == "fb":
-                vis1 = 1.0 - occlusion_fb(f12, f21)
-                vis2 = 1.0 - occlusion_fb(f21, f12)
-            else:
-                vis1 = 1.0 - occlusion_range(f21)
-                vis2 = 1.0 - occlusion_range(f12)
+        vis1, vis2 = visibility(f12, f21, occlusion), visibility(f21, f12, occlusion)
         if lvl == 0:
             parts["visible1"], parts["visible2"] = vis1, vis2
         if weight:
@@ -232,3 +236,56 @@ def masked_flow_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor)
     """Sum over pixels of mask * |pred - target|_1 divided by the sum of the mask."""
     d = (pred.float() - target.float()).abs().sum(1, keepdim=True)
     return (d * mask).sum() / (mask.sum() + 1e-7)
+
+
+# ------------------------------------------------------------------ supervised loss
+# PWC-Net's level weights (finest first) for per-level sums of the endpoint error in
+# input-pixel units (docs/training.md, "Supervised pre-training on synthetic ground truth").
+PWC_LEVEL_WEIGHTS = (0.005, 0.01, 0.02, 0.08, 0.32)
+
+
+def downsample_flow_gt(flow: torch.Tensor, valid: torch.Tensor, factor: int
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ground truth (B x 2 x H x W, B x 1 x H x W) averaged over valid pixels of each
+    factor x factor block; values stay in input pixels; a block is valid when more than
+    half of its pixels are."""
+    if factor == 1:
+        return flow, valid
+    m = F.avg_pool2d(valid, factor)
+    f = F.avg_pool2d(flow * valid, factor) / m.clamp_min(1e-6)
+    return f, (m > 0.5).to(flow.dtype)
+
+
+def supervised_flow_loss(flows: Sequence[torch.Tensor], gt: torch.Tensor, valid: torch.Tensor,
+                         level_weights: Sequence[float] = PWC_LEVEL_WEIGHTS,
+                         norm: str = "robust", q: float = 0.4, eps: float = 0.01
+                         ) -> torch.Tensor:
+    """Multi-scale endpoint-error loss against dense ground truth (PWC-Net style).
+
+    flows: network outputs, finest (input resolution) first, each in its own pixel units;
+    gt, valid: B x 2 x H x W flow in input pixels and B x 1 x H x W validity. Per level,
+    the error is measured in input pixels on the valid pixels of the block-averaged ground
+    truth: ``epe`` = |e|_2, ``robust`` = (|e|_1 + eps)^q (PWC-Net's fine-tuning loss).
+    Level sums are weighted by `level_weights` and divided by weight 0 times the valid
+    count of level 0, so the value is a mean per finest-level pixel.
+    """
+    if norm not in ("epe", "robust"):
+        raise ValueError(f"supervised norm must be 'epe' or 'robust', got {norm!r}")
+    gt, valid = gt.float(), valid.float()
+    h = gt.shape[-2]
+    total = gt.new_zeros(())
+    count0 = valid.sum().clamp_min(1.0)
+    w0 = float(level_weights[0])
+    for lvl, flow in enumerate(flows):
+        weight = float(level_weights[lvl]) if lvl < len(level_weights) else 0.0
+        if weight == 0:
+            continue
+        factor = h // flow.shape[-2]
+        g, m = downsample_flow_gt(gt, valid, factor)
+        err = flow.float() * factor - g
+        if norm == "epe":
+            d = err.pow(2).sum(1, keepdim=True).add(1e-8).sqrt()
+        else:
+            d = (err.abs().sum(1, keepdim=True) + eps).pow(q)
+        total = total + weight * (d * m).sum()
+    return total / (w0 * count0)

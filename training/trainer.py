@@ -39,9 +39,18 @@ from semarflow_core.model import ModelConfig, build_model, one_hot_labels
 from training import distributed as dist_utils
 from training.augment import ARConfig, ar_loss, ar_transform
 from training.config import save_config, section_kwargs
-from training.datasets import CounterSampler, TrainView, build_dataset
-from training.losses import PhotometricConfig, PhotometricWeights, masked_flow_l1, photometric_loss
+from training.datasets import build_dataset
+from training.losses import (
+    PhotometricConfig,
+    PhotometricWeights,
+    masked_flow_l1,
+    photometric_loss,
+    supervised_flow_loss,
+    visibility,
+)
+from training.pair_augment import FramePhotometrics
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
+from training.train_stream import CounterSampler, StreamAugment, TrainView
 
 STATE_VERSION = 1
 
@@ -83,6 +92,25 @@ def model_config(cfg: dict[str, Any]) -> ModelConfig:
         if m.get(key) is not None:
             base[key] = m[key]
     return ModelConfig.from_dict(base)
+
+
+def resolve_amp(amp: str, device: torch.device) -> str:
+    """``run.amp: auto`` -> bf16 on CPUs with native bf16 (AMX / AVX512-BF16), else none."""
+    if amp != "auto":
+        return amp
+    from semarflow_core.cpu_features import cpu_has_fast_bf16
+
+    return "bf16" if device.type == "cpu" and cpu_has_fast_bf16() else "none"
+
+
+def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
+    """The training stream's load-time augmentation from the config's ``data`` section."""
+    return StreamAugment(
+        hflip=bool(data["hflip"]), swap=bool(data["swap"]),
+        crop=tuple(int(v) for v in data["crop"]) if data["crop"] else None,
+        scale=(float(data["scale"][0]), float(data["scale"][1])),
+        blank_semantics=float(data["blank_semantics"]),
+        photometric=FramePhotometrics.from_dict(data["photometric"]), flow_gt=flow_gt)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -137,7 +165,8 @@ class Trainer:
         self.ar_cfg = ARConfig.from_dict(section_kwargs(cfg["ar"], ARConfig))
         self.sa_cfg = SemAugConfig.from_dict(section_kwargs(cfg["sem_aug"], SemAugConfig))
         self.cache = OccluderCache(self.sa_cfg.classes, self.sa_cfg.cache_size, self.device)
-        amp = cfg["run"]["amp"]
+        amp = resolve_amp(cfg["run"]["amp"], self.device)
+        self.amp = amp
         if amp == "fp16" and self.device.type != "cuda":
             raise InputError("run.amp fp16 needs CUDA (use bf16 or none on CPU)")
         self.amp_dtype = {"none": None, "bf16": torch.bfloat16, "fp16": torch.float16}[amp]
@@ -146,8 +175,11 @@ class Trainer:
         self.semantics = ("required" if self.mcfg.uses_semantics or cfg["sem_aug"]["enabled"]
                           else "optional")
         self.stages = sorted(cfg["data"]["stages"], key=lambda s: int(s.get("start", 0)))
-        self.train_sets = [build_dataset(s["dataset"], self.size, self.semantics)
-                           for s in self.stages]  # built now: a bad dataset fails at start
+        # built now: a bad dataset fails at start
+        self.flow_gt = float(cfg["loss"]["supervised"]["weight"]) > 0
+        self.train_sets = [build_dataset(s["dataset"], self.size, self.semantics,
+                                         flow_gt=self.flow_gt) for s in self.stages]
+        self.augment = stream_augment(cfg["data"], self.flow_gt)
         self.val_sets = []
         if self.is_main:
             for i, spec in enumerate(cfg["data"]["val"]):
@@ -193,8 +225,7 @@ class Trainer:
             self._loader_stage = st
             start = self.iteration - int(self.stages[st].get("start", 0))
             view = TrainView(self.train_sets[st], seed=int(self.cfg["seed"]) * 7919 + st,
-                             hflip=bool(self.cfg["data"]["hflip"]),
-                             swap=bool(self.cfg["data"]["swap"]))
+                             augment=self.augment)
             workers = int(self.cfg["data"]["workers"])
             loader = DataLoader(
                 view, batch_size=self.batch,
@@ -218,6 +249,11 @@ class Trainer:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
 
+    def _active(self, term: dict[str, Any], it: int) -> bool:
+        stop = term.get("stop")
+        return (float(term["weight"]) > 0 and it >= int(term["start"])
+                and (stop is None or it < int(stop)))
+
     def step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One optimisation step; returns losses and per-pass timings."""
         it = self.iteration
@@ -230,26 +266,44 @@ class Trainer:
         sem2 = batch["sem2"].to(self.device, non_blocking=True)
         self.net.train()
         stage1 = it >= int(c["loss"]["stage1"])
-        lw = c["loss"]["weights_after" if stage1 else "weights_before"]
-        pcfg = PhotometricConfig(
-            level_weights=tuple(c["loss"]["level_weights"]),
-            smooth_weight=float(c["loss"]["smooth_weight"]),
-            smooth_alpha=float(c["loss"]["smooth_alpha"]),
-            with_backward=bool(c["loss"]["with_backward"]),
-            weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]), float(lw["census"])))
+        use_photo = self._active(c["loss"]["photometric"], it)
+        use_sup = self._active(c["loss"]["supervised"], it)
+        use_ar = c["ar"]["enabled"] and it >= int(c["ar"]["start"])
+        use_sa = c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"])
+        # the backward flow serves the photometric term and the occlusion masks of AR/aug
+        need_bw = use_photo or use_ar or use_sa
         occ_mode = c["loss"]["occlusion_after" if stage1 else "occlusion_before"]
         with self._autocast():
-            out = self.net(img1, img2, self._oh(sem1), self._oh(sem2), with_backward=True)
-        loss, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"], pcfg,
-                                       occlusion=occ_mode)
+            out = self.net(img1, img2, self._oh(sem1), self._oh(sem2), with_backward=need_bw)
+        loss = img1.new_zeros(())
+        logs: dict[str, float] = {}
+        noc = torch.ones_like(img1[:, :1])
+        if use_photo:
+            l_ph, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"],
+                                           self._photometric_config(stage1), occlusion=occ_mode)
+            loss = loss + float(c["loss"]["photometric"]["weight"]) * l_ph
+            noc = parts["visible1"]
+            logs.update({"loss/photo": float(parts["photo"]),
+                         "loss/smooth": float(parts["smooth"])})
+        elif need_bw:
+            noc = visibility(out["flows_fw"][0].float(), out["flows_bw"][0].float(), occ_mode)
+        if use_sup:
+            gt = batch["flow"].to(self.device, non_blocking=True)
+            valid = batch["valid"].to(self.device, non_blocking=True)[:, None].float()
+            sup = c["loss"]["supervised"]
+            l_sup = supervised_flow_loss(out["flows_fw"], gt, valid, sup["level_weights"],
+                                         sup["norm"])
+            loss = loss + float(sup["weight"]) * l_sup
+            logs["loss/supervised"] = float(l_sup.detach())
+            with torch.no_grad():
+                err = (out["flows_fw"][0].float() - gt).pow(2).sum(1, keepdim=True).sqrt()
+                logs["train/epe"] = float((err * valid).sum() / valid.sum().clamp_min(1))
         self._sync()
         times["time/first_pass"] = time.perf_counter() - t0
-        logs = {"loss/photo": float(parts["photo"]), "loss/smooth": float(parts["smooth"]),
-                "occ/visible": float(parts["visible1"].mean())}
+        logs["occ/visible"] = float(noc.mean())
         flow0 = out["flows_fw"][0].detach().float()
-        noc = parts["visible1"]
         self._vis = {"img1": img1[:1], "flow": flow0[:1], "occ": 1 - noc[:1]}
-        if c["ar"]["enabled"] and it >= int(c["ar"]["start"]):
+        if use_ar:
             t1 = time.perf_counter()
             t = ar_transform(img1, img2, sem1, sem2, flow0, noc, self.ar_cfg, self.gen)
             with self._autocast():
@@ -261,7 +315,7 @@ class Trainer:
             self._vis["ar_img1"] = t["img1"][:1]
             self._sync()
             times["time/ar_pass"] = time.perf_counter() - t1
-        if c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"]):
+        if use_sa:
             t1 = time.perf_counter()
             sa = semantic_augment(img1, img2, sem1, sem2, flow0, noc, self.cache, self.sa_cfg,
                                   self.gen)
@@ -295,6 +349,15 @@ class Trainer:
                      "stage": float(self.stage_of(it))})
         logs.update(times)
         return logs
+
+    def _photometric_config(self, stage1: bool) -> PhotometricConfig:
+        lc = self.cfg["loss"]
+        lw = lc["weights_after" if stage1 else "weights_before"]
+        return PhotometricConfig(
+            level_weights=tuple(lc["level_weights"]),
+            smooth_weight=float(lc["smooth_weight"]), smooth_alpha=float(lc["smooth_alpha"]),
+            with_backward=bool(lc["with_backward"]),
+            weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]), float(lw["census"])))
 
     def stage_of(self, it: int) -> int:
         """0 before stage 1, 1 from stage 1 (census + AR), 2 from semantic augmentation."""

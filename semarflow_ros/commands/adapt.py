@@ -194,8 +194,24 @@ def _report(run_dir: Path, result: dict[str, Any], cfg: dict[str, Any]) -> None:
     shown = " ".join(f"{k}={v:.4g}" for k, v in val.items()
                      if k.endswith(("census_fb", "fb_pass", "EPE_all", "Fl_all")))
     print(f"run {run_dir}: {result['iteration']} iterations {shown}".rstrip())
+    start = _start_score(run_dir)
+    if start:
+        print("starting model: " + " ".join(f"{k}={v:.4g}" for k, v in start.items()))
     if best.is_file():
         meta = load_checkpoint(best).metadata
         picked = ", ".join(f"{k}={v:.4g}" for k, v in meta.get("best", {}).items())
         print(f"best.pt: iteration {meta.get('iteration')} ({picked}); run it with\n"
               f"  semarflow node --ros-args -p checkpoint:={best.resolve()}")
+
+
+def _start_score(run_dir: Path) -> dict[str, float]:
+    """The validation of the starting weights (iteration 0, run.val_at_start), if logged."""
+    path = run_dir / "metrics.jsonl"
+    if not path.is_file():
+        return {}
+    for line in path.read_text().splitlines():
+        rec = json.loads(line)
+        if rec.get("iteration") == 0 and "validation" in rec:
+            return {k: v for k, v in rec["validation"].items()
+                    if k.endswith(("census_fb", "fb_pass", "EPE_all", "Fl_all"))}
+    return {}

@@ -42,6 +42,7 @@ run:
   ckpt_every: 25
   val_every: 25
   val_max_pairs: 16
+  val_at_start: true # score the starting model too: best.pt is never worse by the score
   best_metric: census_fb
   log_every: 5
   image_every: 50
