@@ -20,6 +20,8 @@ import yaml
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write
 from training.augment import ARConfig
+from training.losses import PWC_LEVEL_WEIGHTS
+from training.pair_augment import FramePhotometrics
 from training.semantic_aug import SemAugConfig
 
 
@@ -48,6 +50,12 @@ DEFAULTS: dict[str, Any] = {
         "stages": [],
         # list of {name: ..., type: ..., ...} datasets with ground truth
         "val": [],
+        # load-time augmentation (training.train_stream.StreamAugment; docs/training.md):
+        # random crop [h, w] of the frame at `size` after a log-uniform rescale by `scale`
+        "crop": None,
+        "scale": [1.0, 1.0],
+        "blank_semantics": 0.0,    # fraction of pairs trained with all-ignore label maps
+        "photometric": _dataclass_defaults(FramePhotometrics),
     },
     "optim": {
         "iters": 200000,
@@ -69,13 +77,20 @@ DEFAULTS: dict[str, Any] = {
         "smooth_weight": 0.0,      # 75 for the ARFlow rows
         "smooth_alpha": 10.0,
         "with_backward": True,
+        # the first pass's photometric term (the paper's loss): weight and active iterations
+        "photometric": {"weight": 1.0, "start": 0, "stop": None},
+        # supervised multi-scale EPE on dense ground truth (synthetic data only): off in
+        # every paper config; pre-training on the generator's exact flow (docs/training.md)
+        "supervised": {"weight": 0.0, "start": 0, "stop": None, "norm": "robust",
+                       "level_weights": list(PWC_LEVEL_WEIGHTS)},
     },
     "ar": {"enabled": True, "start": 50000, "weight": 0.02, **_dataclass_defaults(ARConfig)},
     "sem_aug": {"enabled": True, "start": 150000, "weight": 0.02,
                 **_dataclass_defaults(SemAugConfig)},
     "run": {
         "device": "auto",          # auto | cpu | cuda | cuda:N
-        "amp": "none",             # none | bf16 | fp16 (fp16 on CUDA only)
+        # auto = bf16 on CPUs with AMX / AVX512-BF16, none (fp32) elsewhere and on CUDA
+        "amp": "auto",             # auto | none | bf16 | fp16 (fp16 on CUDA only)
         "threads": 0,              # torch CPU threads (0 = leave as is)
         "ckpt_every": 5000,
         "keep_every": 0,           # also keep iter_NNNNNNN.pt every N iterations (0 = no)
@@ -200,6 +215,9 @@ def load_config(path: str | Path, overrides: list[str] | None = None) -> dict[st
 
 def validate(cfg: dict[str, Any]) -> None:
     """Check values the trainer relies on; raise InputError with the key."""
+    _check_types(cfg, DEFAULTS)
+    if len(cfg["data"]["size"]) != 2:
+        raise InputError(f"data.size must be [h, w], got {cfg['data']['size']!r}")
     h, w = cfg["data"]["size"]
     if h % 64 or w % 64 or h <= 0 or w <= 0:
         raise InputError(f"data.size must be multiples of 64, got {h}x{w}")
@@ -218,15 +236,104 @@ def validate(cfg: dict[str, Any]) -> None:
             raise InputError(f"optim.lr.{i}.type must be 'constant' or 'onecycle'")
     if cfg["optim"]["lr"][0].get("start", 0) != 0:
         raise InputError("optim.lr.0.start must be 0")
-    if cfg["run"]["amp"] not in ("none", "bf16", "fp16"):
-        raise InputError(f"run.amp must be none, bf16 or fp16, got {cfg['run']['amp']!r}")
+    if cfg["run"]["amp"] not in ("auto", "none", "bf16", "fp16"):
+        raise InputError(f"run.amp must be auto, none, bf16 or fp16, got {cfg['run']['amp']!r}")
+    _validate_augment(cfg["data"])
+    _validate_terms(cfg["loss"])
     for key in ("occlusion_before", "occlusion_after"):
         if cfg["loss"][key] not in ("fb", "range"):
             raise InputError(f"loss.{key} must be 'fb' or 'range'")
     if int(cfg["optim"]["batch_size"]) < 1 or int(cfg["optim"]["iters"]) < 0:
         raise InputError("optim.batch_size must be >= 1 and optim.iters >= 0")
-    if int(cfg["run"]["ckpt_every"]) < 1:
-        raise InputError("run.ckpt_every must be >= 1")
+    for key in ("ckpt_every", "val_every", "log_every"):  # used as `it % N`
+        if int(cfg["run"][key]) < 1:
+            raise InputError(f"run.{key} must be >= 1, got {cfg['run'][key]}")
+    for key in ("image_every", "keep_every", "val_max_pairs", "threads"):  # 0 = off / all
+        if int(cfg["run"][key]) < 0:
+            raise InputError(f"run.{key} must be >= 0, got {cfg['run'][key]}")
+    if int(cfg["data"]["workers"]) < 0:
+        raise InputError(f"data.workers must be >= 0, got {cfg['data']['workers']}")
+
+
+# keys whose default is null but whose value, when given, is an integer
+_INT_OR_NULL = {("model", "sem_enc_layers"), ("loss", "photometric", "stop"),
+                ("loss", "supervised", "stop")}
+
+
+def _check_types(cfg: dict[str, Any], ref: dict[str, Any], prefix: tuple[str, ...] = ()) -> None:
+    """Every value has the type of its default (an int key gets an integer, a number key a
+    finite number, a switch true/false), so `--set optim.iters=abc` fails here with the
+    key instead of deep inside the trainer."""
+    import math
+
+    for key, value in cfg.items():
+        path = (*prefix, key)
+        where = ".".join(path)
+        default = ref.get(key)
+        if path in FREE_FORM:
+            continue
+        if isinstance(default, dict):
+            _check_types(value, default, path)
+            continue
+        if path in _INT_OR_NULL:
+            default = 0 if value is not None else None
+        if default is None:
+            continue
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+            want = "true or false"
+        elif isinstance(default, int):
+            ok = (isinstance(value, int) and not isinstance(value, bool)) or (
+                isinstance(value, float) and value.is_integer())
+            want = "an integer"
+        elif isinstance(default, float):
+            ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+                  and math.isfinite(value))
+            want = "a finite number"
+        elif isinstance(default, str):
+            ok, want = isinstance(value, str), "a string"
+        elif isinstance(default, list):
+            ok, want = isinstance(value, list), "a list"
+            if ok and default and all(isinstance(v, (int, float)) for v in default):
+                ok = all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                         and math.isfinite(v) for v in value)
+                want = "a list of finite numbers"
+        else:
+            continue
+        if not ok:
+            raise InputError(f"config key {where!r} must be {want}, got {value!r}")
+
+
+def _validate_augment(data: dict[str, Any]) -> None:
+    crop = data["crop"]
+    if crop is not None:
+        if (not isinstance(crop, list) or len(crop) != 2
+                or any(not isinstance(v, int) or v <= 0 or v % 64 for v in crop)):
+            raise InputError(f"data.crop must be null or [h, w] in multiples of 64, got {crop!r}")
+        h, w = data["size"]
+        if crop[0] > h * data["scale"][1] or crop[1] > w * data["scale"][1]:
+            raise InputError(f"data.crop {crop} is larger than data.size {data['size']} "
+                             "at the largest data.scale")
+    sc = data["scale"]
+    if (not isinstance(sc, list) or len(sc) != 2 or not all(isinstance(v, (int, float))
+                                                             for v in sc)
+            or not 0 < sc[0] <= sc[1] <= 4):
+        raise InputError(f"data.scale must be [lo, hi] with 0 < lo <= hi <= 4, got {sc!r}")
+    if not 0.0 <= float(data["blank_semantics"]) <= 1.0:
+        raise InputError("data.blank_semantics must be a fraction in [0, 1]")
+
+
+def _validate_terms(loss: dict[str, Any]) -> None:
+    for name in ("photometric", "supervised"):
+        term = loss[name]
+        if float(term["weight"]) < 0:
+            raise InputError(f"loss.{name}.weight must be >= 0")
+        if term["stop"] is not None and int(term["stop"]) <= int(term["start"]):
+            raise InputError(f"loss.{name}.stop must be null or > loss.{name}.start")
+    if loss["supervised"]["norm"] not in ("epe", "robust"):
+        raise InputError("loss.supervised.norm must be 'epe' or 'robust'")
+    if len(loss["supervised"]["level_weights"]) != 5:
+        raise InputError("loss.supervised.level_weights needs 5 weights (finest first)")
 
 
 def save_config(cfg: dict[str, Any], path: str | Path) -> None:
