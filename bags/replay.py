@@ -300,7 +300,11 @@ def replay_bag(
                 post_skipped["ground truth without valid pixels"] += 1
                 return
             gt_clean = np.where(valid[..., None], gt, np.float32(0.0))
-            res = metrics.evaluate_pair(pred, gt_clean, valid, semantic=sem1)
+            try:
+                res = metrics.evaluate_pair(pred, gt_clean, valid, semantic=sem1)
+            except InputError:  # a non-finite prediction: not scored as if it were zero
+                post_skipped["non-finite flow (not evaluated)"] += 1
+                return
             evals.append(res)
             summary.per_pair_metrics.append(
                 {"stamp_ns": stamp, "EPE_all": res["EPE_all"], "Fl_all": res["Fl_all"]}

@@ -115,6 +115,28 @@ def check_outputs(inputs: Iterable[PathLike | None], outputs: Iterable[PathLike 
                                  "give them separate paths")
 
 
+def check_writable(paths: Iterable[PathLike | None]) -> None:
+    """Fail now, before the expensive work, if an output file cannot be created.
+
+    Creates (and removes) a temporary file in the nearest existing directory above each
+    path; creates no directories. Raises OSError naming the path (one line on the
+    command line)."""
+    for p in paths:
+        if p is None:
+            continue
+        target = Path(p)
+        parent = target.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        try:
+            fd, probe = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".probe",
+                                         dir=parent)
+        except OSError as exc:
+            raise _target_error(exc, target) from None
+        os.close(fd)
+        os.unlink(probe)
+
+
 def check_replaceable(path: PathLike, force: bool, is_ours: Callable[[Path], bool],
                       what: str, error: type[Exception] = InputError) -> bool:
     """May the existing output `path` be replaced? False if it does not exist.

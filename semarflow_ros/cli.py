@@ -17,6 +17,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import re
 import signal
 import sys
 import threading
@@ -140,9 +141,14 @@ def _handle_sigterm() -> object | None:
 def os_error_line(exc: OSError) -> str:
     """One line for an OSError: the path and the reason."""
     why = exc.strerror or str(exc) or type(exc).__name__
-    if exc.filename is not None:
-        return f"{exc.filename}: {why}"
-    return why
+    if exc.filename is None:
+        return why
+    name = os.fspath(exc.filename)
+    # a hidden staging folder (`.OUT.partial-xyz`, `.OUT.lock`) is reported as OUT itself
+    staged = re.fullmatch(r"\.(.+)\.(?:partial-[^/]*|lock)", os.path.basename(name))
+    if staged:
+        name = os.path.join(os.path.dirname(name), staged.group(1))
+    return f"{name}: {why}"
 
 
 def _fail(name: str, line: str) -> int:

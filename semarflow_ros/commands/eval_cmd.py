@@ -120,8 +120,13 @@ def evaluate_paths(args: argparse.Namespace) -> dict[str, Any]:
     fmt = getattr(args, "semantic_format", "trainid")
     results = []
     for pred_path, gt_path in pairs:
-        pred, _ = flow_io.read_flow(pred_path)
+        pred, pred_valid = flow_io.read_flow(pred_path)
         gt, valid = flow_io.read_flow(gt_path)
+        missing = valid & ~pred_valid if pred_valid.shape == valid.shape else None
+        if missing is not None and missing.any():  # read as 0: would score as zero flow
+            raise InputError(f"{pred_path}: prediction is NaN, Inf or marked invalid at "
+                             f"{int(missing.sum())} of {int(valid.sum())} evaluated pixels; "
+                             "a prediction must be valid wherever there is ground truth")
         noc_path = _companion(args.noc, gt_path, single)
         obj_path = _companion(args.obj_map, gt_path, single)
         sem_path = _companion(args.semantic, gt_path, single)

@@ -112,10 +112,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--color must be a .png file, got {args.color}")
     if (args.sem1 is None) != (args.sem2 is None):
         raise InputError("give both SEM1 and SEM2 (or neither, for models without semantics)")
-    from semarflow_core.fileutil import check_outputs
+    from semarflow_core.fileutil import check_outputs, check_writable
 
     check_outputs([args.img1, args.img2, args.sem1, args.sem2, args.checkpoint],
                   [args.out, args.backward, args.color])
+    check_writable([args.out, args.backward, args.color])  # before the model runs
     img1, img2 = read_rgb(args.img1), read_rgb(args.img2)
     lab1 = read_label_map(args.sem1, args.label_format) if args.sem1 else None
     lab2 = read_label_map(args.sem2, args.label_format) if args.sem2 else None
