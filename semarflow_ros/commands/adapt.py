@@ -7,7 +7,7 @@
    (held-out bags: --val-bag, else a share of the bags; resumable);
 2. fine-tunes the bundled model (or --checkpoint) with the paper's unsupervised passes
    (census loss + forward-backward occlusion, AR pass, semantic augmentation), recipe
-   training/configs/adapt.yaml, bf16 on CPUs with AMX and on CUDA, with a progress bar
+   training/configs/adapt.yaml, bf16 on CPUs with AMX, or on CUDA, with a progress bar
    and TensorBoard logs in RUN/tb;
 3. validates without ground truth on the held-out bags (census error of the warped second
    frame on pixels passing the forward-backward check, and the passing fraction; EPE / Fl

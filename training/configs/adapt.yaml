@@ -37,7 +37,8 @@ loss:
 ar: {start: 0}
 sem_aug: {start: 0, cache_size: 16}
 run:
-  amp: bf16          # CPUs with AMX / AVX512-BF16 and CUDA; --set run.amp=none elsewhere
+  amp: auto          # bf16 on CPUs with AMX / AVX512-BF16, fp32 elsewhere (bf16 on CUDA:
+                     # --set run.amp=bf16)
   threads: 0
   ckpt_every: 25
   val_every: 25
