@@ -36,7 +36,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from accuracy_synth_val import evaluate, model_method
+from accuracy_synth_val import evaluate
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, frame_name
 from semarflow_core.fileutil import atomic_write
@@ -186,7 +186,13 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
 
 # ------------------------------------------------------------------------- scoring
 def score(ckpt: Path | None, test: Path) -> dict:
-    res = evaluate(FlowBenchmarkLayout(test), model_method(ckpt and str(ckpt), "fp32", INPUT))
+    """EPE / Fl of a checkpoint (None = bundled) on the test drives: PyTorch, fp32, 128x384."""
+    from semarflow_core.estimator import FlowEstimator
+
+    est = FlowEstimator(checkpoint=ckpt, device="cpu", precision="fp32", input_size=INPUT,
+                        engine="torch")
+    res = evaluate(FlowBenchmarkLayout(test),
+                   lambda i1, i2, s1, s2: est.estimate(i1, i2, s1, s2).forward)
     return {k: res[k] for k in ("EPE_all", "Fl_all", "EPE_noc", "Fl_noc", "pairs")}
 
 
@@ -222,11 +228,13 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
     for p in kept:
         it = int(p.stem.split("_")[1])
         rows[it] = {"minutes": elapsed[it] / 60, **score(p, test)}
-    vals = {0: bundled_nogt(run)}
+    vals = {}
     for line in (run / "metrics.jsonl").read_text().splitlines():
         rec = json.loads(line)
         if "validation" in rec:
             vals[rec["iteration"]] = {k.split("/", 1)[1]: v for k, v in rec["validation"].items()}
+    if 0 not in vals:  # a recipe without run.val_at_start
+        vals[0] = bundled_nogt(run)
     steps = sorted(set(vals) & set(rows))
     nogt = [vals[s]["census_fb"] for s in steps]
     rho_test = spearmanr(nogt, [rows[s]["EPE_all"] for s in steps]).statistic
@@ -234,7 +242,7 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
                if all("EPE_all" in vals[s] for s in steps) else None)
     best_meta = load_checkpoint(run / "checkpoints" / "best.pt").metadata
     best_it = int(best_meta["iteration"])
-    best_epe = min(r["EPE_all"] for it, r in rows.items() if it)
+    best_epe = min(r["EPE_all"] for r in rows.values())  # the starting model included
     base = rows[0]
     at = {}
     for m in marks:

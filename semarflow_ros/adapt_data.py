@@ -149,8 +149,8 @@ def prepare(bags: Sequence[Path], run_dir: Path, opts: ConvertOptions, *,
     if held_out:
         data_.lines += convert_or_reuse(val, val_root, opts, progress)
     else:
-        data_.lines.append("only one bag: the no-GT validation score is measured on the "
-                           "training bag itself (give --val-bag or more bags to hold one out)")
+        data_.lines.append("no bag held out: the no-GT validation score is measured on the "
+                           "training bags themselves (give --val-bag, or more bags)")
     meta = SequenceLayout(val_root).read_meta()
     for entry in meta["source"]["bags"]:
         data_.gt_pairs += write_ground_truth(Path(entry["path"]), val_root, entry["sequence"],
