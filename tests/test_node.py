@@ -68,6 +68,9 @@ class Clock:
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("node")
+    # one model cache for the nodes (inherited) and this process's reference estimators
+    mp = pytest.MonkeyPatch()
+    mp.setenv("SEMARFLOW_CACHE", str(tmp / "cache"))
     domain = pick_domain_id()
     ck_sem = make_checkpoint(tmp / "final.pt", "final")
     ck_base = make_checkpoint(tmp / "baseline.pt", "baseline")
@@ -85,9 +88,11 @@ def env(tmp_path_factory):
     harness = Harness(domain, ["/front", "/rear"])
     ok = harness.wait_connected([FRONT_IMAGE, FRONT_SEM], "/front/flow", timeout=90)
     ok = ok and harness.wait_connected([REAR_IMAGE], "/rear/flow", timeout=90)  # ONNX export
+    # the front node runs the defaults (engine and precision auto: OpenVINO) on one thread
+    # (OMP_NUM_THREADS=1 in ros_env); the rear one ONNX Runtime, compared with torch fp32
     state = dict(harness=harness, front=front, rear=rear, bad=bad, tmp=tmp, clock=Clock(),
-                 est_sem=FlowEstimator(ck_sem, "cpu", "fp32", (64, 128)),
-                 est_base=FlowEstimator(ck_base, "cpu", "fp32", (64, 128)))
+                 est_sem=FlowEstimator(ck_sem, "cpu", input_size=(64, 128), threads=1),
+                 est_base=FlowEstimator(ck_base, "cpu", "fp32", (64, 128), engine="torch"))
     try:
         assert ok, "nodes did not come up:\n" + (tmp / "front.log").read_text() + (
             tmp / "rear.log").read_text()
@@ -98,6 +103,7 @@ def env(tmp_path_factory):
             if p.poll() is None:
                 p.kill()
                 p.wait()
+        mp.undo()
 
 
 def log_of(env, which: str = "front") -> str:
@@ -220,6 +226,11 @@ def test_outputs_equal_the_estimator_for_every_encoding(env):
         np.testing.assert_array_equal(boundary > 0, motion_boundaries(flow, frames[k - 1][1]))
         occ = image_to_labels(outs["occlusion"]) > 0
         assert (occ != occlusion_from_fb(ref.forward, ref.backward)).mean() < 0.01
+    # diagnostics say what `auto` chose (the reference estimator made the same choice)
+    st = h.status("/front/flow_node", after=time.monotonic(), timeout=3)
+    assert st is not None and (st[2]["engine"], st[2]["precision"]) == (est.engine,
+                                                                         est.precision)
+    assert est.engine == "openvino" and st[2]["threads"] == "1"
 
 
 def test_no_semantics_node_runs_on_images_alone_with_ungated_boundaries(env):
@@ -233,7 +244,7 @@ def test_no_semantics_node_runs_on_images_alone_with_ungated_boundaries(env):
     flow = flow_of(flow_msg)
     # the rear node runs ONNX Runtime: equal to torch up to float reassociation
     np.testing.assert_allclose(flow, est.estimate(a, b).forward, atol=1e-3, rtol=1e-3)
-    assert len(list((env["tmp"] / "onnx-cache").glob("*.onnx"))) == 1
+    assert len(list((env["tmp"] / "onnx-cache").rglob("*.onnx"))) == 1
     boundary = image_to_labels(h.output("/rear/motion_boundary", t1)) > 0
     np.testing.assert_array_equal(boundary, motion_boundaries(flow, None))
     assert "image only" in log_of(env, "rear")
