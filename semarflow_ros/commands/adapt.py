@@ -101,6 +101,18 @@ def _claim_run_dir(run: Path, marker: dict[str, Any]) -> None:
     write_json(path, marker)
 
 
+def _check_inputs(args: argparse.Namespace, ckpt: Path) -> None:
+    """Every bag opens and RUN neither is, holds nor lies in an input — before RUN is
+    created (a typo in a bag name leaves nothing behind)."""
+    from bags.io import BagReader
+    from semarflow_core.fileutil import check_outputs
+
+    for bag in [*args.bags, *args.val_bags]:
+        with BagReader(bag):
+            pass
+    check_outputs([*args.bags, *args.val_bags, ckpt, args.config], [args.out], kind="dir")
+
+
 def _finished_iteration(run: Path) -> int | None:
     """Iteration of the run's last checkpoint, or None before the first one."""
     from semarflow_core.checkpoint import load_checkpoint
@@ -129,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.config.is_file():
         raise InputError(f"{args.config}: recipe not found")
     run_dir = args.out
+    _check_inputs(args, ckpt)
     _claim_run_dir(run_dir, _marker_data(args))
 
     opts = ConvertOptions(image_topic=args.image_topic, semantic_topic=args.semantic_topic,
