@@ -98,18 +98,18 @@ class CopySpec:
 
 
 def _resolve_bag_path(path: str | Path) -> Path:
-    """Accept a rosbag2 directory, its .mcap/.db3 file, or a ROS 1 .bag file."""
+    """Accept a rosbag2 directory, its .mcap/.db3 file, a bare .mcap file, a ROS 1 .bag."""
     p = Path(path)
     if not p.exists():
         raise BagError(f"{p}: no such bag (file or directory not found)")
     if p.is_file():
-        if p.suffix == ".bag":
-            return p
         if p.suffix in (".mcap", ".db3") and (p.parent / "metadata.yaml").exists():
             return p.parent
+        if p.suffix in (".bag", ".mcap"):  # ROS 1, or MCAP without metadata.yaml (docs/bags.md)
+            return p
         raise BagError(
             f"{p}: not a bag (expected a rosbag2 directory with metadata.yaml, "
-            "or a ROS 1 .bag file)"
+            "an .mcap file or a ROS 1 .bag file)"
         )
     if not (p / "metadata.yaml").exists():
         raise BagError(f"{p}: not a rosbag2 bag (directory has no metadata.yaml)")
@@ -163,8 +163,8 @@ class BagReader:
     @property
     def storage(self) -> str:
         """'mcap', 'sqlite3' or 'rosbag1'."""
-        if self.path.suffix == ".bag" and self.path.is_file():
-            return "rosbag1"
+        if self.path.is_file():
+            return "rosbag1" if self.path.suffix == ".bag" else "mcap"
         names = [p.name for p in self.path.iterdir()]
         if any(".mcap" in n for n in names):
             return "mcap"

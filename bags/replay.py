@@ -29,8 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from bags import topics as bag_topics
 from bags.errors import BagError
-from bags.io import IMAGE_TYPE, BagReader, BagWriter, header_stamp_ns
+from bags.io import BagReader, BagWriter, header_stamp_ns
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import check_outputs, check_replaceable, exclusive_output
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
@@ -200,7 +201,7 @@ def replay_bag(
     engine: str = "auto",
     image_topic: str = DEFAULT_IMAGE_TOPIC,
     semantic_topic: str = DEFAULT_SEMANTIC_TOPIC,
-    gt_topic: str = DEFAULT_GT_TOPIC,
+    gt_topic: str | None = None,
     semantic_format: str = "trainid",
     storage: str = "mcap",
     copy_input: bool = False,
@@ -224,9 +225,9 @@ def replay_bag(
     called with every pair. Raises `BagError` for unusable input; no output bag is left
     behind on failure.
     """
-    from semarflow_core import boundaries, flow_viz, image_msg, metrics
+    from semarflow_core import boundaries, compressed_image, flow_viz, image_msg, metrics
     from semarflow_core.labels import labelid_to_trainid
-    from semarflow_core.sync import StampSynchronizer
+    from semarflow_core.sync import StampSynchronizer, pair_break
 
     in_bag, out_bag = Path(in_bag), Path(out_bag)
     check_bag_output([in_bag], out_bag, overwrite)
@@ -239,21 +240,18 @@ def replay_bag(
     boundary_kwargs = dict(boundary_kwargs or {})
 
     with BagReader(in_bag) as reader:
-        reader.require_topic(image_topic)
+        bag_topics.require_camera_topic(reader, image_topic)
+        has_gt = bag_topics.require_gt_topic(reader, gt_topic or DEFAULT_GT_TOPIC,
+                                             given=gt_topic is not None)
+        gt_topic = gt_topic or DEFAULT_GT_TOPIC
         if estimator is None:
             estimator = _build_estimator(checkpoint, device, precision, input_size,
                                          semantic_format, engine)
         uses_sem = bool(estimator.uses_semantics)
         topics = reader.topics
         if uses_sem:
-            if semantic_topic not in topics:
-                images = ", ".join(reader.image_topics()) or "none"
-                raise BagError(
-                    f"{in_bag}: semantic topic {semantic_topic} not in bag, and the model "
-                    f"needs semantic maps (image topics in this bag: {images})"
-                )
-            reader.require_topic(semantic_topic)
-        has_gt = topics.get(gt_topic) == IMAGE_TYPE
+            bag_topics.require_semantic_topic(reader, semantic_topic, model_optional=True)
+            bag_topics.check_lossless_semantic(reader, semantic_topic)
         wanted = {image_topic} | ({semantic_topic} if uses_sem else set())
         if has_gt:
             wanted.add(gt_topic)
@@ -365,8 +363,10 @@ def replay_bag(
             if p is None:
                 skipped["first frame (no previous frame)"] += 1
                 return
-            if cur.stamp_ns - p.stamp_ns > max_frame_gap_s * 1e9:
-                skipped["frame gap > max_frame_gap"] += 1
+            broken = pair_break(p.stamp_ns, cur.stamp_ns, max_frame_gap_s)  # the node's rule
+            if broken is not None:
+                skipped["clock jumped backwards" if broken.kind == "backwards"
+                        else "frame gap > max_frame_gap"] += 1
                 return
             if p.rgb.shape != cur.rgb.shape:
                 skipped["image size changed"] += 1
@@ -380,6 +380,17 @@ def replay_bag(
                 return
             summary.model_s += time.perf_counter() - t0
             out.submit(post, cur, p, res, out.writer)
+
+        def take(pairs: list[Any], out: _Output) -> None:
+            for pair in pairs:
+                frame: _Frame = pair.image
+                if pair.semantic is not None:
+                    if pair.semantic.shape != frame.rgb.shape[:2]:
+                        skipped["semantic map size differs from image"] += 1
+                        continue
+                    frame.labels = pair.semantic
+                summary.frames_synced += 1
+                process(frame, out)
 
         writer = BagWriter(out_bag, storage, overwrite=overwrite)
         with exclusive_output(out_bag), _Output(writer) as out:
@@ -405,31 +416,23 @@ def replay_bag(
                         continue
                     if m.topic == image_topic:
                         item = _Frame(stamp, m.log_time_ns, str(msg.header.frame_id),
-                                      image_msg.image_to_rgb(msg), None)
+                                      compressed_image.to_rgb(msg), None)
                         pairs = sync.add("image", stamp, item)
                     else:
-                        labels = image_msg.image_to_labels(msg, semantic_format)
+                        labels = compressed_image.to_labels(msg, semantic_format)
                         pairs = sync.add("semantic", stamp, labels)
                 except InputError as exc:
                     kind = "ground-truth flow" if m.topic == gt_topic else (
                         "image" if m.topic == image_topic else "semantic map")
-                    skipped[f"bad {kind}"] += 1
+                    skipped[bag_topics.skip_reason(kind, exc)] += 1
                     reader.note_skip(m.topic, f"{where}: {exc}")
                     continue
                 if sync.last_rejected:
                     skipped[f"out-of-order {m.topic} stamp"] += 1
-                for pair in pairs:
-                    frame: _Frame = pair.image
-                    if pair.semantic is not None:
-                        if pair.semantic.shape != frame.rgb.shape[:2]:
-                            skipped["semantic map size differs from image"] += 1
-                            continue
-                        frame.labels = pair.semantic
-                    summary.frames_synced += 1
-                    process(frame, out)
-                    bar.update(0)
+                take(pairs, out)
                 if m.topic == image_topic:
                     bar.update(1)
+            take(sync.flush(), out)  # an image whose map came first waits for the next map
             out.drain()
             bar.close()
             summary.elapsed_s = time.perf_counter() - t_start

@@ -40,12 +40,14 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bags import topics as bag_topics
 from bags.errors import BagError
 from bags.io import BagReader, header_stamp_ns
+from bags.segments import SequenceSplitter
 from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write, check_outputs
-from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
+from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 MARKER = ".bag2dataset-progress.json"
 RESULT_FILE = ".convert.json"  # per sequence: the counts of a finished conversion
@@ -64,6 +66,7 @@ class ConvertOptions:
     min_flow_px: float = 0.0
     sync_tolerance_s: float = DEFAULT_SYNC_TOLERANCE_S
     png_compression: int = 1
+    max_frame_gap_s: float = DEFAULT_MAX_FRAME_GAP_S  # a larger gap starts a new sequence
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -80,6 +83,7 @@ class SequenceResult:
     reused: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
     elapsed_s: float = 0.0
+    parts: list[str] = field(default_factory=list)  # further sequences (bags/segments.py)
 
 
 @dataclass
@@ -103,7 +107,8 @@ class ConvertSummary:
         for s in self.sequences:
             why = ", ".join(f"{k}: {v}" for k, v in sorted(s.skipped.items())) or "none"
             kept = f"; {s.reused} kept from an earlier run" if s.reused else ""
-            out.append(f"  {s.sequence} <- {s.bag}: {s.frames} frames of {s.synced} "
+            name = ", ".join([s.sequence, *s.parts])
+            out.append(f"  {name} <- {s.bag}: {s.frames} frames of {s.synced} "
                        f"synchronized; dropped: {why}{kept}")
         return out
 
@@ -176,19 +181,16 @@ def _write_png(path: Path, img: np.ndarray, compression: int) -> None:
 
 def require_topics(reader: BagReader, opts: ConvertOptions) -> None:
     """Raise BagError unless the open bag has the image and semantic topics of `opts`."""
-    reader.require_topic(opts.image_topic)
-    if opts.semantic_topic not in reader.topics:
-        images = ", ".join(reader.image_topics()) or "none"
-        raise BagError(f"{reader.path}: semantic topic {opts.semantic_topic} not in bag "
-                       f"(image topics in this bag: {images})")
-    reader.require_topic(opts.semantic_topic)
+    bag_topics.require_camera_topic(reader, opts.image_topic)
+    bag_topics.require_semantic_topic(reader, opts.semantic_topic)
+    bag_topics.check_lossless_semantic(reader, opts.semantic_topic)
 
 
 def _save_result(layout: SequenceLayout, res: SequenceResult) -> None:
     path = layout.root / res.sequence / RESULT_FILE
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps({"frames": res.frames, "synced": res.synced,
-                                   "skipped": res.skipped}, sort_keys=True))
+                                   "skipped": res.skipped, "parts": res.parts}, sort_keys=True))
 
 
 def _finished_result(layout: SequenceLayout, res: SequenceResult) -> SequenceResult:
@@ -199,13 +201,16 @@ def _finished_result(layout: SequenceLayout, res: SequenceResult) -> SequenceRes
         saved = json.loads((layout.root / res.sequence / RESULT_FILE).read_text())
         res.synced = int(saved["synced"])
         res.skipped = {str(k): int(v) for k, v in dict(saved["skipped"]).items()}
+        res.parts = [str(n) for n in saved.get("parts", [])]
+        res.frames += sum(len(layout.read_index(n)) for n in res.parts)
+        res.reused = res.frames
     return res
 
 
 def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
                 opts: ConvertOptions) -> SequenceResult:
     """Convert one bag into sequence `sequence` under `out_dir` (see module docstring)."""
-    from semarflow_core import image_msg
+    from semarflow_core import compressed_image
     from semarflow_core.labels import labelid_to_trainid
     from semarflow_core.sync import StampSynchronizer
 
@@ -216,11 +221,49 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     skipped: Counter[str] = Counter()
     if layout.index_path(sequence).exists():  # finished by an earlier, interrupted run
         return _finished_result(layout, res)
-    rows: list[tuple[str, int]] = []
+    split = SequenceSplitter(sequence, opts.max_frame_gap_s, skipped)
     static = StaticFilter() if opts.min_flow_px > 0 else None
+    in_part = 0  # synchronized frames of the current part (for --stride)
+
+    def take(pairs: list[Any]) -> None:
+        nonlocal in_part, static
+        for pair in pairs:
+            res.synced += 1
+            rgb, labels = pair.image, pair.semantic
+            short = split.next_frame(pair.stamp_ns)  # the node's pairing rule
+            if short is not None:  # a new sequence starts here
+                _delete_frames(layout, split.name, short)
+                in_part = 0
+                if static is not None:
+                    static = StaticFilter()
+            in_part += 1
+            if labels.shape != rgb.shape[:2]:
+                skipped["semantic map size differs from image"] += 1
+                continue
+            if (in_part - 1) % opts.stride:
+                skipped["stride"] += 1
+                continue
+            if static is not None:
+                motion = static.motion(rgb)
+                if motion is not None and motion < opts.min_flow_px:
+                    skipped["near-static (below --min-flow-px)"] += 1
+                    continue
+                static.keep(rgb)
+            if opts.semantic_format == "labelid":
+                labels = labelid_to_trainid(labels)
+            frame = frame_name(len(split.rows))
+            img_path = layout.image_path(split.name, frame)
+            sem_path = layout.semantic_path(split.name, frame)
+            if img_path.exists() and sem_path.exists():
+                res.reused += 1
+            else:
+                _write_png(img_path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), opts.png_compression)
+                _write_png(sem_path, labels, opts.png_compression)
+            split.rows.append((frame, pair.stamp_ns))
+
     with BagReader(bag) as reader:
         require_topics(reader, opts)
-        sync = StampSynchronizer(opts.sync_tolerance_s, 60)
+        sync = StampSynchronizer(opts.sync_tolerance_s, 60, jump_reset_s=opts.max_frame_gap_s)
         topics = [opts.image_topic, opts.semantic_topic]
         for m in reader.messages(topics, decode=False):
             where = f"{reader.path}: topic {m.topic} message {m.index}"
@@ -228,60 +271,49 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
                 msg = reader.decode(m.raw, m.msgtype)
                 stamp = header_stamp_ns(msg)
                 if m.topic == opts.image_topic:
-                    pairs = sync.add("image", stamp, image_msg.image_to_rgb(msg))
+                    pairs = sync.add("image", stamp, compressed_image.to_rgb(msg))
                 else:
-                    labels = image_msg.image_to_labels(msg, opts.semantic_format)
+                    labels = compressed_image.to_labels(msg, opts.semantic_format)
                     if labels.dtype != np.uint8:
                         labels = labels.astype(np.uint8)  # values checked above: 0..33 or 255
                     pairs = sync.add("semantic", stamp, labels)
             except InputError as exc:
                 what = "image" if m.topic == opts.image_topic else "semantic map"
-                skipped[f"bad {what}"] += 1
+                skipped[bag_topics.skip_reason(what, exc)] += 1
                 reader.note_skip(m.topic, f"{where}: {exc}")
                 continue
             except Exception as exc:
                 skipped[f"undecodable {m.topic} message"] += 1
                 reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
                 continue
-            for pair in pairs:
-                res.synced += 1
-                rgb, labels = pair.image, pair.semantic
-                if labels.shape != rgb.shape[:2]:
-                    skipped["semantic map size differs from image"] += 1
-                    continue
-                if (res.synced - 1) % opts.stride:
-                    skipped["stride"] += 1
-                    continue
-                if static is not None:
-                    motion = static.motion(rgb)
-                    if motion is not None and motion < opts.min_flow_px:
-                        skipped["near-static (below --min-flow-px)"] += 1
-                        continue
-                    static.keep(rgb)
-                if opts.semantic_format == "labelid":
-                    labels = labelid_to_trainid(labels)
-                frame = frame_name(len(rows))
-                img_path = layout.image_path(sequence, frame)
-                sem_path = layout.semantic_path(sequence, frame)
-                if img_path.exists() and sem_path.exists():
-                    res.reused += 1
-                else:
-                    _write_png(img_path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                               opts.png_compression)
-                    _write_png(sem_path, labels, opts.png_compression)
-                rows.append((frame, pair.stamp_ns))
+            if sync.last_rejected:  # counted as `semarflow replay` counts them
+                skipped[f"out-of-order {m.topic} stamp"] += 1
+            take(pairs)
+        take(sync.flush())  # an image whose map came first waits for the next map
         unmatched = sync.stats()["dropped_image"] + sync.pending("image")
         if unmatched:
             skipped["image without matching semantic map"] += unmatched
-    if len(rows) < 2:
+    parts, short = split.finish()
+    _delete_frames(layout, split.name, short)
+    if not parts:
         why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no frames"
         raise BagError(f"{bag}: fewer than 2 usable frames for a training sequence ({why})")
-    res.frames = len(rows)
+    res.frames = sum(len(rows) for _, rows in parts)
     res.skipped = dict(skipped)
+    res.parts = [name for name, _ in parts[1:]]
+    for name, rows in parts[1:]:
+        layout.write_index(name, rows)
     _save_result(layout, res)
-    layout.write_index(sequence, rows)  # last: a listed sequence is complete
+    layout.write_index(sequence, parts[0][1])  # last: a listed sequence is complete
     res.elapsed_s = time.perf_counter() - t0
     return res
+
+
+def _delete_frames(layout: SequenceLayout, sequence: str, rows: list[tuple[str, int]]) -> None:
+    """Remove the files of frames that form no sequence (a part of a single frame)."""
+    for frame, _ in rows:
+        for path in (layout.image_path(sequence, frame), layout.semantic_path(sequence, frame)):
+            path.unlink(missing_ok=True)
 
 
 def _convert_job(args: tuple[str, str, str, ConvertOptions]) -> SequenceResult:
@@ -345,6 +377,7 @@ def _prepare_out_dir(out: Path, marker_data: dict[str, Any], names: list[str],
                            "to replace anything in it even with --force")
         if isinstance(meta, dict) and isinstance(meta.get("sequences"), list):
             old_names |= {str(n) for n in meta["sequences"]}
+        old_names |= {d.name for n in list(old_names) for d in out.glob(f"{n}.part[0-9]*")}
         doomed = []
         for name in sorted(old_names):
             d = out / name
@@ -389,6 +422,9 @@ def convert_bags(
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     if not math.isfinite(opts.min_flow_px):
         raise InputError(f"--min-flow-px must be a finite number, got {opts.min_flow_px}")
+    if not (math.isfinite(opts.max_frame_gap_s) and opts.max_frame_gap_s > 0):
+        raise InputError(f"--max-frame-gap must be a finite number of seconds > 0, got "
+                         f"{opts.max_frame_gap_s}")
     if not (math.isfinite(opts.sync_tolerance_s) and opts.sync_tolerance_s >= 0):
         raise InputError(f"--sync-tolerance must be a finite number of seconds >= 0, got "
                          f"{opts.sync_tolerance_s}")
@@ -427,9 +463,11 @@ def convert_bags(
     if bar is not None:
         bar.close()
     layout = SequenceLayout(out)
+    parts = {r.sequence: r.parts for r in results}  # clock breaks (bags/segments.py)
+    split = {k: [p for n in v for p in (n, *parts.get(n, []))] for k, v in split.items()}
     layout.write_meta({
         "label_format": "trainid",
-        "sequences": names,
+        "sequences": [p for n in names for p in (n, *parts.get(n, []))],
         "split": split,
         "source": {
             "tool": "semarflow bag2dataset",
@@ -438,8 +476,10 @@ def convert_bags(
             "semantic_format": opts.semantic_format,
             "stride": opts.stride,
             "min_flow_px": opts.min_flow_px,
-            "bags": [{"path": r.bag, "sequence": r.sequence, "frames": r.frames,
-                      "synchronized": r.synced, "dropped": r.skipped} for r in results],
+            "max_frame_gap_s": opts.max_frame_gap_s,
+            "bags": [{"path": r.bag, "sequence": r.sequence, "parts": r.parts,
+                      "frames": r.frames, "synchronized": r.synced, "dropped": r.skipped}
+                     for r in results],
         },
     })
     with_marker = out / MARKER

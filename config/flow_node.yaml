@@ -26,6 +26,10 @@
     queue_size: 10
     # Subscription reliability: best_effort (sensor data QoS) or reliable (read-only)
     qos_reliability: "best_effort"
+    # Camera input: raw (sensor_msgs/Image on `image`) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on `image/compressed`) (read-only)
+    image_transport: "raw"
+    # Label maps: raw (sensor_msgs/Image on `semantic`) or compressed (PNG only, lossless, on `semantic/compressed`) (read-only)
+    semantic_transport: "raw"
     # Publish `flow_color` (rgb8 colour-wheel rendering)
     publish_color: true
     # Publish `occlusion` (costs a backward flow pass per frame)

@@ -1,4 +1,5 @@
-"""Conversions between sensor_msgs/Image-like objects and numpy arrays (no ROS needed).
+"""Conversions between sensor_msgs/Image-like objects and numpy arrays (no ROS needed;
+CompressedImage: `semarflow_core.compressed_image`).
 
 Works with anything that has the Image attributes `height, width, encoding,
 is_bigendian, step, data`: rclpy messages (`data` is an `array.array('B')`), rosbags
@@ -59,7 +60,7 @@ def _decode(msg: Any, allowed: tuple[str, ...], what: str) -> tuple[np.ndarray, 
             f"{what}: unsupported encoding {encoding!r} (expected one of {', '.join(allowed)})"
         )
     if height <= 0 or width <= 0:
-        raise InputError(f"{what}: zero-sized image ({width} x {height})")
+        raise InputError(f"{what}: zero-sized image ({height}x{width}, HxW)")
     channels, dtype = _LAYOUT[enc]
     row_bytes = width * channels * dtype.itemsize
     if step < row_bytes:
@@ -147,7 +148,7 @@ def _fields(arr: np.ndarray, encoding: str) -> dict[str, Any]:
     arr = np.ascontiguousarray(arr)
     height, width = arr.shape[:2]
     if height == 0 or width == 0:
-        raise InputError(f"cannot encode a zero-sized {encoding} image ({width} x {height})")
+        raise InputError(f"cannot encode a zero-sized {encoding} image ({height}x{width}, HxW)")
     return {
         "height": int(height),
         "width": int(width),

@@ -16,6 +16,11 @@ Rules (each stream is expected to be monotonic in its stamps):
 - A stamp not newer than the previous one of its stream is dropped (`out_of_order`),
   unless it lies more than `jump_reset_s` in the past: that is a time jump (a restarted
   bag or simulation clock), so both buffers are cleared (`resets`) and it starts afresh.
+
+`pair_break` is the one rule deciding whether two consecutive synchronized frames may
+form a flow pair (the node, `semarflow replay` and `semarflow bag2dataset`): not when the
+stamps go backwards (a clock jump: the flow would be stamped in the past and computed
+from a frame far away) and not when they lie more than `max_frame_gap` apart.
 """
 
 from __future__ import annotations
@@ -32,6 +37,27 @@ TOPICS = ("image", "semantic")
 # replaying a bag pairs and resets exactly as the node would have on the same stream.
 DEFAULT_SYNC_TOLERANCE_S = 0.01
 DEFAULT_MAX_FRAME_GAP_S = 0.5
+
+
+@dataclass(frozen=True)
+class PairBreak:
+    """Why two consecutive frames do not form a pair: `kind` is "backwards" (a clock
+    jump, stamps not increasing) or "gap" (more than max_frame_gap apart); `reason` is
+    one line for logs."""
+
+    kind: str
+    reason: str
+
+
+def pair_break(prev_stamp_ns: int, cur_stamp_ns: int, max_frame_gap_s: float
+               ) -> PairBreak | None:
+    """None if the frames at `prev_stamp_ns` and `cur_stamp_ns` may form a flow pair."""
+    gap_s = (int(cur_stamp_ns) - int(prev_stamp_ns)) * 1e-9
+    if gap_s <= 0:
+        return PairBreak("backwards", f"time jumped backwards by {-gap_s:.3f} s")
+    if gap_s > max_frame_gap_s:
+        return PairBreak("gap", f"gap of {gap_s:.3f} s > max_frame_gap {max_frame_gap_s} s")
+    return None
 
 
 @dataclass(frozen=True)
@@ -101,6 +127,14 @@ class StampSynchronizer:
             self.overflow[topic] += 1
         return self._match()
 
+    def flush(self) -> list[SyncedPair]:
+        """End of the stream: pair what is still buffered as if no later message could
+        come (an image whose map arrived just before it waits for the next map, which at
+        the end of a bag never arrives). Returns those pairs; the buffers keep the rest."""
+        if not self.require_semantic:
+            return []
+        return self._match(final=True)
+
     def reset(self) -> None:
         """Forget every buffered item and the last stamps (counters are kept)."""
         for t in TOPICS:
@@ -136,7 +170,7 @@ class StampSynchronizer:
         self._last[topic] = stamp_ns
         return True
 
-    def _match(self) -> list[SyncedPair]:
+    def _match(self, final: bool = False) -> list[SyncedPair]:
         images, sems = self._buf["image"], self._buf["semantic"]
         tol = self.tolerance_ns
         out: list[SyncedPair] = []
@@ -151,7 +185,10 @@ class StampSynchronizer:
                     self.dropped["semantic"] += 1
                     continue
                 if len(sems) < 2:  # a closer semantic map may still arrive
-                    break
+                    if not final:
+                        break
+                    out.append(self._pair(ti, img, sem))
+                    continue
                 if abs(sems[1][0] - ti) < ti - ts:
                     sems.popleft()
                     self.dropped["semantic"] += 1

@@ -22,6 +22,7 @@ RECENT_S = 3.0  # bad input / errors within this window make the status WARN / E
 RATE_WINDOW_S = 5.0  # expected vs received rates over the last messages of this many seconds
 RATE_MIN_SHARE = 0.9  # receiving less than this share of the expected rate is a WARN
 RATE_MIN_MESSAGES = 4  # rates need at least this many messages in the window
+PAUSE_NS = 2_000_000_000  # a stamp step above this is a paused stream, not lost messages
 FIX_HINT = ("give the camera driver, flow_node and every consumer the shipped Fast DDS "
             "profile (export FASTRTPS_DEFAULT_PROFILES_FILE=.../fastdds_large_images.xml, "
             "docs/node.md) or use qos_reliability:=reliable")
@@ -37,7 +38,7 @@ class StreamRate:
     middleware's message-lost events catch that).
     The received rate is (messages - 1) / stamp span over the last `window_s` seconds.
     `missing` counts the frames the stamp steps say were skipped (a step of k periods =
-    k - 1 missing; pauses over 2 s ignored).
+    k - 1 missing); a step over 2 s is a pause of the stream and restarts the window.
     """
 
     def __init__(self, window_s: float = RATE_WINDOW_S) -> None:
@@ -52,11 +53,13 @@ class StreamRate:
         if items and stamp_ns <= items[-1][1]:
             items.clear()  # clock jump or out of order: start measuring afresh
             self._steps.clear()
+        if items and stamp_ns - items[-1][1] > PAUSE_NS:
+            items.clear()  # the stream paused (not a transport loss): new window
         if items:
             step = stamp_ns - items[-1][1]
             self._steps.append(step)
             period = self.period_ns()
-            if period and step < 2e9:
+            if period:
                 self.missing += max(0, round(step / period) - 1)
         items.append((now, int(stamp_ns)))
         while items and now - items[0][0] > self.window_s:

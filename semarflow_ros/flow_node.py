@@ -3,6 +3,8 @@
 Subscribes (relative names, so namespaces and remapping work):
   image      sensor_msgs/Image  rgb8, bgr8, rgba8, bgra8 or mono8
   semantic   sensor_msgs/Image  mono8/mono16 label map (only with a semantic checkpoint)
+  (with image_transport / semantic_transport `compressed`: sensor_msgs/CompressedImage on
+  `image/compressed` (JPEG/PNG) / `semantic/compressed` (PNG only), as image_transport names them)
 Publishes, each with the header (stamp, frame_id) of the current frame:
   flow             32FC2: u, v in input pixels, previous -> current frame
   flow_color       rgb8 colour-wheel rendering of `flow` (publish_color)
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import array
 import contextlib
+import os
 import re
 import sys
 import threading
@@ -31,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from semarflow_core.errors import InputError, SemarflowError
-from semarflow_ros import node_params
-from semarflow_ros.diagnostics import ERROR, OK, WARN, NodeStats
+from semarflow_ros import dds_profile, node_params
+from semarflow_ros.diagnostics import ERROR, FIX_HINT, OK, WARN, NodeStats
 
 NODE_NAME = "flow_node"
 USAGE = f"""usage: flow_node [-h] [--ros-args [ROS_ARGS ...]]
@@ -50,6 +53,7 @@ parameters (set with -p NAME:=VALUE):
 {node_params.help_text()}
 """
 WARN_PERIOD_S = 2.0  # throttle: one warning per kind of bad input per period
+TRANSPORT_WARN_PERIOD_S = 10.0  # throttle of the lost-messages / incompatible-QoS warning
 
 
 @dataclass
@@ -78,16 +82,17 @@ def _make_node_class():  # rclpy is imported only when a node is really started
         ParameterDescriptor,
         SetParametersResult,
     )
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.exceptions import ParameterException
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import CompressedImage, Image
 
-    from semarflow_core import image_msg
+    from semarflow_core import compressed_image, image_msg
     from semarflow_core.boundaries import motion_boundaries, occlusion_from_fb
     from semarflow_core.flow_viz import flow_to_color
     from semarflow_core.labels import labelid_to_trainid
-    from semarflow_core.sync import StampSynchronizer
+    from semarflow_core.sync import StampSynchronizer, pair_break
 
     def descriptor(spec: node_params.ParamSpec) -> ParameterDescriptor:
         d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
@@ -165,9 +170,10 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             self.pub_boundary = self.create_publisher(Image, "motion_boundary", pub_qos)
             self.pub_occlusion = self.create_publisher(Image, "occlusion", pub_qos)
             self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-            self.create_subscription(Image, "image", self._on_image, sub_qos)
+            self.input_topics = {"image": self._subscribe("image", self._on_image, sub_qos)}
             if self.uses_semantics:
-                self.create_subscription(Image, "semantic", self._on_semantic, sub_qos)
+                self.input_topics["semantic"] = self._subscribe("semantic", self._on_semantic,
+                                                                sub_qos)
             self.add_on_set_parameters_callback(self._on_set_parameters)
 
             self._job: tuple[Frame, Frame, bool] | None = None
@@ -180,6 +186,32 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 f"ready: model {self.estimator.describe()} (network input), "
                 + ("image + semantic input" if self.uses_semantics
                    else "image only (checkpoint takes no semantics; boundaries ungated)"))
+
+        def _subscribe(self, topic: str, callback: Any, qos: QoSProfile) -> str:
+            """Subscribe `topic` raw, or `<resolved topic>/compressed` as image_transport
+            names it (so `-r image:=/cam/image_raw` gives /cam/image_raw/compressed)."""
+            if self.values[f"{topic}_transport"] == "compressed":
+                name, msg_type = self.resolve_topic_name(topic) + "/compressed", CompressedImage
+            else:
+                name, msg_type = topic, Image
+            sub = self.create_subscription(msg_type, name, callback, qos,
+                                           event_callbacks=self._qos_events(topic))
+            return sub.topic_name
+
+        def _qos_events(self, topic: str) -> SubscriptionEventCallbacks:
+            """Count messages the middleware lost and publishers whose QoS cannot match."""
+            def lost(info: Any) -> None:
+                self.stats.lost(topic, int(info.total_count_change))
+
+            def incompatible(info: Any) -> None:
+                self.stats.incompatible(
+                    f"a publisher of {topic} offers QoS this subscription cannot accept "
+                    f"(last policy id {info.last_policy_kind}); check qos_reliability")
+                self.get_logger().warning(self.stats.last_incompatible_reason,
+                                          throttle_duration_sec=TRANSPORT_WARN_PERIOD_S)
+
+            return SubscriptionEventCallbacks(message_lost=lost, incompatible_qos=incompatible,
+                                              use_default_callbacks=False)
 
         def _warm_up(self) -> None:
             """One inference at the network size, so the first real frame is not slow."""
@@ -222,19 +254,21 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             self.stats.bad_input(kind, reason)
             self._warn(kind, reason)
 
-        def _on_image(self, msg: Image) -> None:
-            self.stats.seen("image")
+        def _on_image(self, msg: Image | CompressedImage) -> None:
+            self.stats.seen("image", msg.header.stamp.sec * 1_000_000_000
+                            + msg.header.stamp.nanosec)
             try:
-                rgb = image_msg.image_to_rgb(msg)
+                rgb = compressed_image.to_rgb(msg)
             except InputError as exc:
                 self._bad("image", str(exc))
                 return
             self._add("image", msg, rgb)
 
-        def _on_semantic(self, msg: Image) -> None:
-            self.stats.seen("semantic")
+        def _on_semantic(self, msg: Image | CompressedImage) -> None:
+            self.stats.seen("semantic", msg.header.stamp.sec * 1_000_000_000
+                            + msg.header.stamp.nanosec)
             try:
-                labels = image_msg.image_to_labels(msg)
+                labels = compressed_image.to_labels(msg)
             except InputError as exc:
                 self._bad("semantic", str(exc))
                 return
@@ -271,8 +305,8 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 _, labels, t_sem = pair.semantic
                 if labels.shape != rgb.shape[:2]:
                     self._bad("size_mismatch",
-                              f"image {rgb.shape[1]}x{rgb.shape[0]} and semantic map "
-                              f"{labels.shape[1]}x{labels.shape[0]} differ in size")
+                              f"image {rgb.shape[0]}x{rgb.shape[1]} and semantic map "
+                              f"{labels.shape[0]}x{labels.shape[1]} (HxW) differ in size")
                     return
             self.stats.count("pairs")
             cur = Frame(header, rgb, labels, max(t_img, t_sem))
@@ -280,15 +314,11 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             if prev is None:
                 self._prev = cur
                 return
-            gap_s = (cur.stamp_ns - prev.stamp_ns) * 1e-9
-            why = None
-            if gap_s <= 0:
-                why = f"time jumped backwards by {-gap_s:.3f} s"
-            elif gap_s > self.values["max_frame_gap"]:
-                why = f"gap of {gap_s:.3f} s > max_frame_gap {self.values['max_frame_gap']} s"
-            elif prev.rgb.shape != cur.rgb.shape:
-                why = (f"resolution changed from {prev.rgb.shape[1]}x{prev.rgb.shape[0]}"
-                       f" to {cur.rgb.shape[1]}x{cur.rgb.shape[0]}")
+            broken = pair_break(prev.stamp_ns, cur.stamp_ns, self.values["max_frame_gap"])
+            why = broken.reason if broken is not None else None
+            if why is None and prev.rgb.shape != cur.rgb.shape:
+                why = (f"resolution changed from {prev.rgb.shape[0]}x{prev.rgb.shape[1]}"
+                       f" to {cur.rgb.shape[0]}x{cur.rgb.shape[1]} (HxW)")
             if why is not None:
                 self._reset(why)
             self._prev = cur  # the start of the next pair, also after a reset
@@ -349,6 +379,8 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 "uses_semantics": str(self.uses_semantics).lower(),
                 "pending_images": str(self.sync.pending("image")),
                 "pending_semantics": str(self.sync.pending("semantic")),
+                "dds_profile": os.environ.get(dds_profile.ENV_VAR, ""),
+                **{f"{t}_topic": name for t, name in self.input_topics.items()},
             }
             level, message, values = self.stats.report(
                 self.uses_semantics, timeout, self.sync.stats(), extra)
@@ -356,6 +388,13 @@ def _make_node_class():  # rclpy is imported only when a node is really started
                 level=bytes([level]), name=f"{self.get_fully_qualified_name()}: flow",
                 message=message, hardware_id=str(self.estimator.device),
                 values=[KeyValue(key=k, value=val) for k, val in values])
+            problem = self.stats.transport_problem()
+            if problem is not None:  # name the real path of the fix (docs/node.md)
+                self.get_logger().warning(
+                    problem.replace(FIX_HINT, f"give the camera driver, flow_node and every "
+                                    f"consumer the shipped Fast DDS profile: "
+                                    f"{dds_profile.export_line()} (docs/node.md)"),
+                    throttle_duration_sec=TRANSPORT_WARN_PERIOD_S)
             arr = DiagnosticArray(status=[status])
             arr.header.stamp = self.get_clock().now().to_msg()
             self.pub_diag.publish(arr)
@@ -386,6 +425,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    dds_profile.use_default_profile()  # before the first participant (docs/node.md)
     rclpy.init(args=[NODE_NAME, *args])
     node = None
     try:

@@ -23,6 +23,7 @@ PRECISIONS = ("auto", "fp32", "bf16", "fp16")
 ENGINES = ("auto", "torch", "onnxruntime", "openvino")
 SEMANTIC_FORMATS = ("trainid", "labelid")
 RELIABILITIES = ("best_effort", "reliable")
+TRANSPORTS = ("raw", "compressed")  # image_transport names (docs/node.md)
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("qos_reliability", "best_effort",
               "Subscription reliability: best_effort (sensor data QoS) or reliable",
               choices=RELIABILITIES, read_only=True),
+    ParamSpec("image_transport", "raw",
+              "Camera input: raw (sensor_msgs/Image on `image`) or compressed "
+              "(sensor_msgs/CompressedImage, JPEG or PNG, on `image/compressed`)",
+              choices=TRANSPORTS, read_only=True),
+    ParamSpec("semantic_transport", "raw",
+              "Label maps: raw (sensor_msgs/Image on `semantic`) or compressed "
+              "(PNG only, lossless, on `semantic/compressed`)",
+              choices=TRANSPORTS, read_only=True),
     ParamSpec("publish_color", True, "Publish `flow_color` (rgb8 colour-wheel rendering)"),
     ParamSpec("publish_occlusion", False,
               "Publish `occlusion` (costs a backward flow pass per frame)"),

@@ -148,6 +148,6 @@ def test_errors(tmp_path: Path, capsys) -> None:
         for t in range(3):
             w.write_image("/camera/image_raw", T0_NS + t * DT, "c", rgbs[t])
             w.write_image("/camera/semantic", T0_NS + t * DT, "c", np.full(SIZE, 40, np.uint8))
-    with pytest.raises(BagError, match=r"fewer than 2 usable frames .*bad semantic map: 3"):
+    with pytest.raises(BagError, match=r"fewer than 2 usable frames .*bad semantic map: .*: 3"):
         convert_bags([bad], tmp_path / "ds4", progress=False)
     assert json.loads((tmp_path / "ds4" / MARKER).read_text())["options"]["stride"] == 1

@@ -38,7 +38,8 @@ def test_shipped_profile_delivers_large_best_effort_frames_end_to_end(tmp_path):
     try:
         node = start_node(domain, tmp_path / "node.log", [
             "-r", f"__ns:={ns}", "-p", f"checkpoint:={ck}", "-p", "device:=cpu",
-            "-p", "input_height:=64", "-p", "input_width:=128"], via_cli=True)
+            "-p", "input_height:=64", "-p", "input_width:=128", "-p", "engine:=torch"],
+            via_cli=True)
     finally:
         if env_backup is not None:
             os.environ[dds_profile.ENV_VAR] = env_backup

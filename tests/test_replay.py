@@ -172,7 +172,7 @@ def test_replay_missing_semantics_and_bad_messages(tmp_path: Path) -> None:
             if t != 4:  # semantic map of frame 4 missing
                 w.write_image("/camera/semantic", stamp, "c", sems[t])
     s = replay_bag(src, tmp_path / "o", estimator=OracleEstimator(), progress=False)
-    assert s.skipped["bad image"] == 1
+    assert s.skipped["bad image: unsupported encoding 'mono16x'"] == 1  # names the encoding
     assert s.skipped["undecodable /camera/image_raw message"] == 1
     assert s.skipped["image without matching semantic map"] == 1
     # frames 0, 1, 5 synchronized; 1->0 processed, 5 follows 1 within the frame gap
@@ -192,7 +192,7 @@ def test_replay_missing_semantics_and_bad_messages(tmp_path: Path) -> None:
         for t in range(3):
             w.write_image("/camera/image_raw", T0_NS + t, "c", rgbs[t])
             w.write_image("/camera/semantic", T0_NS + t, "c", np.full(SIZE, 77, np.uint8))
-    with pytest.raises(BagError, match=r"no frame pairs could be processed.*bad semantic map: 3"):
+    with pytest.raises(BagError, match=r"no frame pairs could be processed.*bad semantic map.*: 3"):
         replay_bag(badsem, tmp_path / "o3", estimator=OracleEstimator(), progress=False)
     assert not (tmp_path / "o3").exists()
     assert isinstance(InputError("x"), ValueError)

@@ -5,7 +5,7 @@ import random
 import pytest
 
 from semarflow_core.errors import InputError
-from semarflow_core.sync import StampSynchronizer, SyncedPair
+from semarflow_core.sync import StampSynchronizer, SyncedPair, pair_break
 
 MS = 1_000_000
 
@@ -132,3 +132,24 @@ def test_invalid_settings_rejected(kwargs):
 def test_unknown_topic_rejected():
     with pytest.raises(InputError):
         StampSynchronizer(0, 3).add("depth", 0, None)
+
+
+def test_flush_pairs_the_last_image_whose_map_came_first():
+    s = StampSynchronizer(0.01, 10)
+    events = []
+    for k in range(3):  # each map 3 ms before its image
+        events += [("semantic", (100 * k - 3) * MS + 1000 * MS), ("image", (100 * k + 1000) * MS)]
+    out = feed(s, events)
+    assert [p.image for p in out] == ["i1000", "i1100"]  # the last one waits for a closer map
+    last = s.flush()
+    assert [(p.image, p.semantic) for p in last] == [("i1200", "s1197")]
+    assert s.pending("image") == 0 and s.flush() == []
+
+
+def test_pair_break_is_the_one_rule_for_gaps_and_clock_jumps():
+    assert pair_break(1000 * MS, 1100 * MS, 0.5) is None
+    back = pair_break(10_000 * MS, 1_000 * MS, 0.5)
+    assert back.kind == "backwards" and "9.000 s" in back.reason
+    assert pair_break(1000 * MS, 1000 * MS, 0.5).kind == "backwards"  # duplicate stamp
+    gap = pair_break(1000 * MS, 1600 * MS, 0.5)
+    assert gap.kind == "gap" and "max_frame_gap 0.5 s" in gap.reason

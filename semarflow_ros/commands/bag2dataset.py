@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
+from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
-from . import fraction_arg, nonneg_float_arg, seconds_arg
+from . import fraction_arg, nonneg_float_arg, positive_seconds_arg, seconds_arg
 
 HELP = "Convert bags into the sequence layout training reads"
 
@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sync-tolerance", type=seconds_arg, default=DEFAULT_SYNC_TOLERANCE_S,
                         metavar="S",
                         help="largest image/semantic stamp difference paired (seconds)")
+    parser.add_argument("--max-frame-gap", type=positive_seconds_arg,
+                        default=DEFAULT_MAX_FRAME_GAP_S, metavar="S",
+                        help="start a new sequence (NAME.part2, ...) where consecutive frames "
+                             "are further apart than this or the clock jumps back (seconds)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
                         help="bags in parallel")
     parser.add_argument("--force", action="store_true",
@@ -58,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         stride=args.stride,
         min_flow_px=args.min_flow_px,
         sync_tolerance_s=args.sync_tolerance,
+        max_frame_gap_s=args.max_frame_gap,
     )
     summary = convert_bags(bags, out_dir, opts, val_fraction=args.val_fraction, jobs=args.jobs,
                            force=args.force, progress=not args.no_progress)

@@ -30,8 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out_bag", type=Path, help="output bag directory (must not exist)")
     parser.add_argument("--image-topic", default="/camera/image_raw")
     parser.add_argument("--semantic-topic", default="/camera/semantic")
-    parser.add_argument("--gt-topic", default="/ground_truth/flow",
-                        help="ground-truth flow topic used for EPE / Fl when present")
+    parser.add_argument("--gt-topic", default=None,
+                        help="ground-truth flow topic for EPE / Fl (default /ground_truth/flow, "
+                             "used when present; a topic given here must be in the bag)")
     parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
                         help="label ids in the semantic topic (Cityscapes trainIds or labelIds)")
     parser.add_argument("--checkpoint", type=Path, default=None,

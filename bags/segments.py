@@ -1,0 +1,70 @@
+"""Split one bag's synchronized frames into training sequences where the clock breaks.
+
+`semarflow bag2dataset` writes one sequence per bag, and training pairs consecutive rows
+of a sequence. Where two consecutive synchronized frames could not form a pair for the
+node (`semarflow_core.sync.pair_break`: the stamps jump backwards, or lie more than
+`max_frame_gap` apart), a new sequence starts, named `<bag sequence>.part2`, `.part3`,
+... (docs/bags.md; `_2` already names a second bag of the same name). A part with fewer
+than two kept frames is no training sequence: its frames are given back to the caller to
+delete, and its name is used by the next part.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from semarflow_core.sync import pair_break
+
+Row = tuple[str, int]  # (frame name, header stamp ns), as in index.csv
+
+
+def part_name(base: str, k: int) -> str:
+    """The name of part `k` (2, 3, ...) of sequence `base`."""
+    return f"{base}.part{k}"
+
+
+class SequenceSplitter:
+    """Tracks the current part of a bag's sequence and its index rows."""
+
+    def __init__(self, base: str, max_frame_gap_s: float, skipped: Counter[str]) -> None:
+        self.base = base
+        self.max_frame_gap_s = max_frame_gap_s
+        self.skipped = skipped
+        self.done: list[tuple[str, list[Row]]] = []  # finished parts with >= 2 frames
+        self.rows: list[Row] = []
+        self._prev: int | None = None
+
+    @property
+    def name(self) -> str:
+        """The sequence the current part is written to."""
+        k = len(self.done)
+        return self.base if k == 0 else part_name(self.base, k + 1)
+
+    def next_frame(self, stamp_ns: int) -> list[Row] | None:
+        """Check a synchronized frame against the previous one. On a break the current
+        part ends and None is not returned: the list holds the rows of a part too short
+        to keep (the caller deletes their files; usually empty). None = same part."""
+        prev, self._prev = self._prev, int(stamp_ns)
+        if prev is None:
+            return None
+        broken = pair_break(prev, stamp_ns, self.max_frame_gap_s)
+        if broken is None:
+            return None
+        kind = ("clock jumped backwards" if broken.kind == "backwards"
+                else "frame gap > max_frame_gap")
+        self.skipped[f"{kind}: new sequence started"] += 1
+        return self._end_part()
+
+    def _end_part(self) -> list[Row]:
+        rows, self.rows = self.rows, []
+        if len(rows) >= 2:
+            self.done.append((self.name, rows))
+            return []
+        if rows:
+            self.skipped["frames of a part shorter than 2 frames"] += len(rows)
+        return rows
+
+    def finish(self) -> tuple[list[tuple[str, list[Row]]], list[Row]]:
+        """(every part with >= 2 frames, rows of a too short last part to delete)."""
+        short = self._end_part()
+        return self.done, short
