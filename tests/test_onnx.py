@@ -92,3 +92,17 @@ def test_estimator_onnxruntime_engine_matches_torch(exported, tmp_path, monkeypa
     assert not cache_file.exists()
     with pytest.raises(InputError, match="fp32 only"):
         FlowEstimator(ckpt, device="cpu", precision="bf16", engine="onnxruntime")
+
+
+@pytest.mark.parametrize("shape", [(1, 32, 8, 48), (2, 20, 5, 37)])  # 37: padded tiles
+def test_export_graph_parts_equal_the_models(shape):
+    from semarflow_core.model import correlation
+    from semarflow_core.model.export import export_correlation, export_one_hot
+
+    g = torch.Generator().manual_seed(0)
+    f1, f2 = torch.randn(*shape, generator=g), torch.randn(*shape, generator=g)
+    torch.testing.assert_close(export_correlation(f1, f2), correlation(f1, f2),
+                               atol=1e-5, rtol=1e-5)
+    lab = torch.randint(0, 19, (shape[0], shape[2], shape[3]), generator=g)
+    lab[:, 0] = 255
+    assert torch.equal(export_one_hot(lab), one_hot_labels(lab))

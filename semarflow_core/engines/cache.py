@@ -21,7 +21,7 @@ from semarflow_core.checkpoint import Checkpoint
 from semarflow_core.fileutil import atomic_write
 
 # bump when the exported graph changes (model code, export wrapper, pre-processing)
-GRAPH_VERSION = 2
+GRAPH_VERSION = 3
 
 
 def cache_dir() -> Path:

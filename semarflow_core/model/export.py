@@ -3,6 +3,13 @@
 Graph inputs: `image1`, `image2` (B x 3 x H x W float32 in [0, 1], RGB) and, for models
 with semantics, `labels1`, `labels2` (B x H x W int64 trainIds, 255 = ignore).
 Output: `flow` (B x 2 x H x W float32, pixels at network resolution).
+
+Two parts are written differently in the exported graph than in the PyTorch model, with
+the same values (tests/test_onnx.py), because graph compilers (OpenVINO, docs/node.md
+"Engines") run them faster: the one-hot encoding as one fused element-wise expression
+instead of a comparison and a type conversion, and the correlation with the
+displacement rows as a broadcast batch dimension of its matmul, which saves a transpose
+of the 9x-expanded neighbourhood tensor (see `export_correlation`).
 """
 
 from __future__ import annotations
@@ -14,9 +21,13 @@ import warnings
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
-from .semarflow import SemARFlow, build_model, one_hot_labels
+from . import semarflow as semarflow_module
+from .config import NUM_SEMANTIC_CLASSES
+from .correlation import RADIUS, TILE
+from .semarflow import SemARFlow, build_model
 
 OPSET = 18
 
@@ -34,8 +45,56 @@ class OnnxFlowModel(nn.Module):
                 labels2: torch.Tensor | None = None) -> torch.Tensor:
         sem1 = sem2 = None
         if self.uses_semantics:
-            sem1, sem2 = one_hot_labels(labels1), one_hot_labels(labels2)
+            sem1, sem2 = export_one_hot(labels1), export_one_hot(labels2)
         return self.model(image1, image2, sem1, sem2, finest_only=True)["flows_fw"][0]
+
+
+def export_one_hot(labels: torch.Tensor, num_classes: int = NUM_SEMANTIC_CLASSES) -> torch.Tensor:
+    """`one_hot_labels` for integer labels: max(0, 1 - |label - c|) is 1 where label == c
+    and 0 elsewhere (255 = ignore gives all zeros), one element-wise kernel in a graph."""
+    classes = torch.arange(num_classes, dtype=torch.float32).view(1, num_classes, 1, 1)
+    return torch.relu(1.0 - (labels.float().unsqueeze(1) - classes).abs())
+
+
+def export_correlation(f1: torch.Tensor, f2: torch.Tensor, radius: int = RADIUS,
+                       tile: int = TILE) -> torch.Tensor:
+    """`model.correlation` (same tiles, same products, same band; see its docstring) with
+    the 2r+1 row displacements kept as a batch dimension that f1's tile broadcasts over,
+    so the neighbourhood tensor is multiplied where it was built, not transposed first."""
+    b, c, h, w = f1.shape
+    d, r = 2 * radius + 1, radius
+    t = max(tile, 2 * r)
+    wp = -(-w // t) * t
+    nt = wp // t
+    a = f1.permute(0, 2, 3, 1)
+    if wp != w:
+        a = F.pad(a, (0, 0, 0, wp - w))
+    a = a.reshape(b, h, 1, nt, t, c)
+    p = F.pad(f2, (r, r + wp - w + t - 2 * r, r, r)).permute(0, 2, 3, 1)
+    rows = torch.stack([p[:, i:i + h] for i in range(d)], dim=2)  # B H d W' C
+    main = rows[:, :, :, :wp].reshape(b, h, d, nt, t, c)
+    nxt = rows[:, :, :, t:wp + t].reshape(b, h, d, nt, t, c)[:, :, :, :, : 2 * r]
+    tiles = torch.cat((main, nxt), dim=4)  # B H d nt (t+2r) C
+    m = torch.matmul(a, tiles.transpose(-1, -2))  # B H d nt t (t+2r)
+    flat = F.pad(m.reshape(b, h, d, nt, t * (t + 2 * r)), (0, t))
+    band = flat.reshape(b, h, d, nt, t, t + 2 * r + 1)[..., :d]  # B H dy nt t dx
+    out = band.permute(0, 2, 5, 1, 3, 4).reshape(b, d * d, h, wp)
+    if wp != w:
+        out = out[..., :w]
+    return out * (1.0 / c)
+
+
+@contextlib.contextmanager
+def _export_correlation():
+    """The network calls `export_correlation` while it is traced for export. (Exports run
+    once per model and size, before any inference of that process, so swapping the
+    module's function for the duration is safe.)"""
+    old = semarflow_module.correlation
+    semarflow_module.correlation = export_correlation
+    try:
+        yield
+    finally:
+        semarflow_module.correlation = old
 
 
 def export_onnx(model: SemARFlow, path: str | Path, size: tuple[int, int],
@@ -57,7 +116,7 @@ def export_onnx(model: SemARFlow, path: str | Path, size: tuple[int, int],
     level = onnx_logger.level
     onnx_logger.setLevel(logging.ERROR)  # e.g. "torchvision is not installed" notices
     try:
-        with torch.no_grad(), warnings.catch_warnings(), \
+        with torch.no_grad(), warnings.catch_warnings(), _export_correlation(), \
                 contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             program = torch.onnx.export(wrapper, args, input_names=names,
