@@ -291,6 +291,12 @@ def test_stale_partials_of_the_same_output_are_removed(tmp_path):
     replay_bag(src, tmp_path / "out", estimator=ShiftEstimator(), progress=False)
     assert not stale.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == [".other.partial-abc", "in", "out"]
+    assert not list(tmp_path.glob(".*.lock"))
+    # the same for synth's staged folders
+    (tmp_path / ".bench.partial-k1ll3d").mkdir()
+    assert main(["synth", str(tmp_path / "bench"), "--pairs", "1", "--size", "64x128",
+                 "--no-progress"]) == 0
+    assert not (tmp_path / ".bench.partial-k1ll3d").exists()
     # while another command writes the same output, a second one is refused
     with exclusive_output(tmp_path / "out2"), pytest.raises(InputError, match="another"):
         replay_bag(src, tmp_path / "out2", estimator=ShiftEstimator(), progress=False)

@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
     if not domain.is_default and args.bag is None:
         raise InputError("the capture-domain options (--focal-scale, --camera-height, "
                          "--camera-pitch, --color-cast, --exposure, --dusk) need --bag")
-    from semarflow_core.fileutil import check_outputs
+    from semarflow_core.fileutil import check_outputs, exclusive_output
 
     check_outputs([], [args.out_dir, args.bag], kind="dir")
     if args.bag is not None:  # before OUT_DIR is written: refuse a bag that is not ours
@@ -203,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
             seeds = range(seed, seed + args.sequences)
             check_training_seeds(seeds)
             noise = args.noise != "off"
-            with staged_output(args.out_dir, args.force) as tmp:
+            with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
                 write_sequences(tmp, seeds, length, size, noise=noise,
                                 val_fraction=args.val_fraction,
                                 progress=_progress(show, "frames"), jobs=args.jobs)
@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
                 n = 10 if args.pairs is None else args.pairs
                 seeds, split_name = range(seed, seed + n), None
             noise = args.noise == "on"
-            with staged_output(args.out_dir, args.force) as tmp:
+            with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
                 write_benchmark(tmp, seeds, size, noise=noise, split=split_name,
                                 progress=_progress(show, "pairs"), jobs=args.jobs)
             print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
