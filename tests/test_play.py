@@ -104,3 +104,38 @@ def test_play_errors(tmp_path: Path, capsys) -> None:
     assert main(["play", str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
     assert "no such bag" in err and err.count("\n") == 1
+
+
+def test_play_bare_mcap_of_large_images_uses_the_shipped_profile(tmp_path: Path) -> None:
+    """`semarflow play` of a bare .mcap (rosbags-written) with 832 x 256 frames to a
+    best-effort subscriber that has the shipped Fast DDS profile; play is started without
+    the variable and must apply the profile itself (docs/node.md, "Large images")."""
+    import rosbag_fixtures as rf
+
+    from semarflow_ros import dds_profile
+
+    n = 10
+    msgs = [("/camera/image_raw", rf.IMAGE, T0_NS + k * 100_000_000,
+             rf.image(T0_NS + k * 100_000_000, np.full((256, 832, 3), k, np.uint8), "rgb8"))
+            for k in range(n)]
+    bag = rf.write_bag(tmp_path / "big", msgs, bare=True)
+    script = tmp_path / "sub.py"
+    script.write_text(SUBSCRIBER.replace("len(sems) < want", "False"))
+    env = _env()
+    env.pop(dds_profile.ENV_VAR, None)
+    sub_env = dict(env, **{dds_profile.ENV_VAR: str(dds_profile.profile_path())})
+    sub = subprocess.Popen([sys.executable, str(script), str(n), "40"], env=sub_env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert sub.stdout.readline().strip() == "READY"
+        play = subprocess.run(
+            [sys.executable, "-m", "semarflow_ros.cli", "play", str(bag),
+             "--wait-for-subscribers", "20", "--delay", "1.0"],
+            env=env, capture_output=True, text=True, timeout=90)
+        assert play.returncode == 0, play.stderr
+        out, err = sub.communicate(timeout=60)
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+    images = json.loads(out.strip().splitlines()[-1])["images"]
+    assert len({s for _, s, _, _ in images}) >= 0.9 * n, err
