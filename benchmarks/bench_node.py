@@ -39,6 +39,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--network", default="256x832", help="network input HxW (multiples of 64)")
     p.add_argument("--checkpoint", default="", help="checkpoint (default: a random-init final)")
     p.add_argument("--device", default="cpu", help="torch device for node and estimator")
+    p.add_argument("--engine", default="auto", help="engine of node and estimator (auto: "
+                   "openvino on the CPU)")
+    p.add_argument("--precision", default="auto", help="precision of node and estimator")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads of node and bare estimator (1: steadiest on a shared CPU)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -69,7 +72,8 @@ def main(argv=None) -> int:
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="bench_node_"))
     ckpt = Path(args.checkpoint) if args.checkpoint else make_checkpoint(tmp / "m.pt", "final")
-    est = FlowEstimator(ckpt, args.device, "fp32", (net_h, net_w))
+    est = FlowEstimator(ckpt, args.device, args.precision, (net_h, net_w), engine=args.engine,
+                        threads=args.threads)
     worker = ThreadPoolExecutor(1)
 
     def timed(a, b) -> float:
@@ -91,6 +95,7 @@ def main(argv=None) -> int:
         node = subprocess.Popen(
             [sys.executable, "-m", "semarflow_ros.flow_node", "--ros-args",
              "-p", f"checkpoint:={ckpt}", "-p", f"device:={args.device}",
+             "-p", f"engine:={args.engine}", "-p", f"precision:={args.precision}",
              "-p", f"input_height:={net_h}", "-p", f"input_width:={net_w}",
              "-p", "max_frame_gap:=3600.0", "-p", "qos_reliability:=reliable"],
             cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -132,6 +137,7 @@ def main(argv=None) -> int:
         lat_ms = float(st["latency_mean_ms"])  # mean over the last 100 outputs (incl. warm-up)
         res = {
             "input": f"{w}x{h}", "network": f"{net_h}x{net_w}", "device": args.device,
+            "engine": st["engine"], "precision": st["precision"],
             "threads": args.threads, "pairs": args.pairs,
             "bare_estimator_ms": round(bare_ms, 1),
             "node_latency_ms": round(lat_ms, 1),
@@ -143,7 +149,8 @@ def main(argv=None) -> int:
         }
         results.append(res)
         if not args.json:
-            print(f"{res['input']:>9} -> net {res['network']}: bare estimator "
+            print(f"{res['input']:>9} -> net {res['network']} ({res['engine']} "
+                  f"{res['precision']}): bare estimator "
                   f"{res['bare_estimator_ms']:.1f} ms | node latency {res['node_latency_ms']:.1f}"
                   f" ms (inference inside {res['node_inference_ms']:.1f} ms) | round trip "
                   f"{res['round_trip_ms']:.1f} ms | overhead {res['overhead_pct']:+.1f} %")
