@@ -24,8 +24,11 @@ HELP = "Convert bags into the sequence layout training reads"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("paths", nargs="+", type=Path, metavar="IN_BAG... OUT_DIR",
                         help="one or more input bags, then the output directory")
-    parser.add_argument("--image-topic", default="/camera/image_raw")
-    parser.add_argument("--semantic-topic", default="/camera/semantic")
+    parser.add_argument("--image-topic", default="/camera/image_raw",
+                        help="camera topic: sensor_msgs/Image, or CompressedImage (JPEG/PNG, "
+                             "e.g. /camera/image_raw/compressed)")
+    parser.add_argument("--semantic-topic", default="/camera/semantic",
+                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage")
     parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
                         help="ids in the bag's semantic maps (written as trainIds)")
     parser.add_argument("--stride", type=int, default=1, metavar="K",

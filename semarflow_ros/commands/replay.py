@@ -28,8 +28,11 @@ HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("in_bag", type=Path, help="input bag (rosbag2 directory or ROS 1 .bag)")
     parser.add_argument("out_bag", type=Path, help="output bag directory (must not exist)")
-    parser.add_argument("--image-topic", default="/camera/image_raw")
-    parser.add_argument("--semantic-topic", default="/camera/semantic")
+    parser.add_argument("--image-topic", default="/camera/image_raw",
+                        help="camera topic: sensor_msgs/Image, or CompressedImage (JPEG/PNG, "
+                             "e.g. /camera/image_raw/compressed)")
+    parser.add_argument("--semantic-topic", default="/camera/semantic",
+                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage")
     parser.add_argument("--gt-topic", default=None,
                         help="ground-truth flow topic for EPE / Fl (default /ground_truth/flow, "
                              "used when present; a topic given here must be in the bag)")
