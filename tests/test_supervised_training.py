@@ -20,8 +20,9 @@ from training.pair_augment import (
     photometric_pair,
     scale_and_crop,
 )
+from training.run_setup import resolve_amp
 from training.train_stream import StreamAugment, TrainView
-from training.trainer import resolve_amp, run_training
+from training.trainer import run_training
 
 
 def _pyramid(flow: torch.Tensor, levels: int = 5) -> list[torch.Tensor]:

@@ -16,7 +16,8 @@ from _training_data import make_benchmark, make_sequences, tiny_config
 from semarflow_core.checkpoint import load_checkpoint
 from semarflow_core.errors import InputError
 from training.config import load_config, resolve
-from training.trainer import lr_at, run_training
+from training.schedule import lr_at
+from training.trainer import run_training
 
 REPO = Path(__file__).resolve().parents[1]
 

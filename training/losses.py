@@ -169,6 +169,17 @@ class PhotometricConfig:
     with_backward: bool = True
     weights: PhotometricWeights = field(default_factory=PhotometricWeights)
 
+    @classmethod
+    def from_loss_section(cls, loss: dict, stage1: bool) -> PhotometricConfig:
+        """The config's ``loss`` section before (L1 + SSIM) or after stage 1 (census)."""
+        lw = loss["weights_after" if stage1 else "weights_before"]
+        return cls(level_weights=tuple(loss["level_weights"]),
+                   smooth_weight=float(loss["smooth_weight"]),
+                   smooth_alpha=float(loss["smooth_alpha"]),
+                   with_backward=bool(loss["with_backward"]),
+                   weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]),
+                                              float(lw["census"])))
+
 
 def masked_photometric(
     img: torch.Tensor, recon: torch.Tensor, visible: torch.Tensor, w: PhotometricWeights

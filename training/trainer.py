@@ -29,97 +29,30 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from semarflow_core.checkpoint import save_checkpoint
 from semarflow_core.errors import CheckpointError, DatasetError, InputError
 from semarflow_core.fileutil import atomic_write
-from semarflow_core.model import ModelConfig, build_model, one_hot_labels
+from semarflow_core.model import build_model, one_hot_labels
 from training import distributed as dist_utils
 from training.augment import ARConfig, ar_loss, ar_transform
 from training.config import save_config, section_kwargs
 from training.datasets import build_dataset
 from training.losses import (
     PhotometricConfig,
-    PhotometricWeights,
     masked_flow_l1,
     photometric_loss,
     supervised_flow_loss,
     visibility,
 )
-from training.pair_augment import FramePhotometrics
+from training.run_setup import model_config, resolve_amp, resolve_device, stream_augment
+from training.schedule import lr_at
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
-from training.train_stream import CounterSampler, StreamAugment, TrainView
+from training.train_stream import CounterSampler, TrainView
+from training.validation import evaluate_sets
 
 STATE_VERSION = 1
-
-
-# ----------------------------------------------------------------------------- schedule
-def lr_at(iteration: int, phases: list[dict[str, Any]], total_iters: int) -> float:
-    """Learning rate at `iteration` of a piecewise schedule (constant / OneCycle phases).
-
-    A OneCycle phase reproduces torch's OneCycleLR(anneal_strategy="linear",
-    cycle_momentum=False) over the phase length (warm-up `pct_start`, default 5 %).
-    """
-    phases = sorted(phases, key=lambda p: int(p.get("start", 0)))
-    cur, end = phases[0], total_iters
-    for i, ph in enumerate(phases):
-        if iteration >= int(ph.get("start", 0)):
-            cur = ph
-            end = int(phases[i + 1]["start"]) if i + 1 < len(phases) else total_iters
-    if cur["type"] == "constant":
-        return float(cur["lr"])
-    start = int(cur.get("start", 0))
-    steps = max(end - start, 1)
-    step = iteration - start
-    max_lr = float(cur["max_lr"])
-    initial = max_lr / float(cur.get("div_factor", 25.0))
-    final = initial / float(cur.get("final_div_factor", 1e4))
-    warm_end = float(cur.get("pct_start", 0.05)) * steps - 1
-    if step <= warm_end:
-        pct = step / warm_end if warm_end > 0 else 1.0
-        return initial + pct * (max_lr - initial)
-    pct = (step - warm_end) / max(steps - 1 - warm_end, 1e-12)
-    return max_lr + min(pct, 1.0) * (final - max_lr)
-
-
-def model_config(cfg: dict[str, Any]) -> ModelConfig:
-    """ModelConfig of a training config's ``model`` section (preset + explicit fields)."""
-    m = cfg["model"]
-    base = ModelConfig.from_name(m.get("variant", "final")).to_dict()
-    for key in ("sem_enc_layers", "learned_upsampler"):
-        if m.get(key) is not None:
-            base[key] = m[key]
-    return ModelConfig.from_dict(base)
-
-
-def resolve_amp(amp: str, device: torch.device) -> str:
-    """``run.amp: auto`` -> bf16 on CPUs with native bf16 (AMX / AVX512-BF16), else none."""
-    if amp != "auto":
-        return amp
-    from semarflow_core.cpu_features import cpu_has_fast_bf16
-
-    return "bf16" if device.type == "cpu" and cpu_has_fast_bf16() else "none"
-
-
-def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
-    """The training stream's load-time augmentation from the config's ``data`` section."""
-    return StreamAugment(
-        hflip=bool(data["hflip"]), swap=bool(data["swap"]),
-        crop=tuple(int(v) for v in data["crop"]) if data["crop"] else None,
-        scale=(float(data["scale"][0]), float(data["scale"][1])),
-        blank_semantics=float(data["blank_semantics"]),
-        photometric=FramePhotometrics.from_dict(data["photometric"]), flow_gt=flow_gt)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dev = torch.device(name)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(f"run.device is {name!r} but CUDA is not available")
-    return dev
 
 
 # -------------------------------------------------------------------------- the trainer
@@ -279,8 +212,9 @@ class Trainer:
         logs: dict[str, float] = {}
         noc = torch.ones_like(img1[:, :1])
         if use_photo:
-            l_ph, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"],
-                                           self._photometric_config(stage1), occlusion=occ_mode)
+            pcfg = PhotometricConfig.from_loss_section(c["loss"], stage1)
+            l_ph, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"], pcfg,
+                                           occlusion=occ_mode)
             loss = loss + float(c["loss"]["photometric"]["weight"]) * l_ph
             noc = parts["visible1"]
             logs.update({"loss/photo": float(parts["photo"]),
@@ -349,15 +283,6 @@ class Trainer:
                      "stage": float(self.stage_of(it))})
         logs.update(times)
         return logs
-
-    def _photometric_config(self, stage1: bool) -> PhotometricConfig:
-        lc = self.cfg["loss"]
-        lw = lc["weights_after" if stage1 else "weights_before"]
-        return PhotometricConfig(
-            level_weights=tuple(lc["level_weights"]),
-            smooth_weight=float(lc["smooth_weight"]), smooth_alpha=float(lc["smooth_alpha"]),
-            with_backward=bool(lc["with_backward"]),
-            weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]), float(lw["census"])))
 
     def stage_of(self, it: int) -> int:
         """0 before stage 1, 1 from stage 1 (census + AR), 2 from semantic augmentation."""
@@ -441,41 +366,10 @@ class Trainer:
                 self.writer.add_image(f"augmented/{key}", v[key][0].clamp(0, 1), it)
 
     # ---------------------------------------------------------------------- validation
-    @torch.no_grad()
     def validate(self) -> dict[str, Any]:
         """Metrics (semarflow_core.metrics) on every validation set; keys 'name/metric'."""
-        from semarflow_core.metrics import aggregate, evaluate_pair
-
-        self.model.eval()
-        results: dict[str, Any] = {}
-        limit = int(self.cfg["run"]["val_max_pairs"])
-        for name, ds in self.val_sets:
-            per_pair = []
-            n = len(ds) if not limit else min(limit, len(ds))
-            for i in range(n):
-                item = ds[i]
-                img1 = item["img1"][None].to(self.device).float() / 255.0
-                img2 = item["img2"][None].to(self.device).float() / 255.0
-                s1, s2 = item["sem1"][None].to(self.device), item["sem2"][None].to(self.device)
-                with self._autocast():
-                    flow = self.model(img1, img2, self._oh(s1), self._oh(s2))["flows_fw"][0]
-                flow = flow.float()
-                gh, gw = item["flow"].shape[:2]
-                h, w = flow.shape[-2:]
-                if (gh, gw) != (h, w):
-                    flow = F.interpolate(flow, size=(gh, gw), mode="bilinear",
-                                         align_corners=True)
-                    flow = flow * torch.tensor([gw / w, gh / h], device=flow.device).view(
-                        1, 2, 1, 1)
-                pred = flow[0].permute(1, 2, 0).cpu().numpy()
-                sem = item.get("sem_orig") if ds.has_semantics else None
-                per_pair.append(evaluate_pair(pred, item["flow"], item["valid_occ"],
-                                              item.get("valid_noc"), item.get("obj_map"), sem))
-            agg = aggregate(per_pair)
-            for k, v in agg.items():
-                if isinstance(v, (int, float)):
-                    results[f"{name}/{k}"] = float(v)
-        return results
+        return evaluate_sets(self.model, self.val_sets, self.device, self._autocast, self._oh,
+                             int(self.cfg["run"]["val_max_pairs"]))
 
     def _validate_and_track(self, it: int) -> None:
         if not self.is_main or not self.val_sets:

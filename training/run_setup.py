@@ -1,0 +1,51 @@
+"""What a training config resolves to before the trainer starts: model configuration,
+device, mixed precision and the training stream's augmentation."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from semarflow_core.errors import InputError
+from semarflow_core.model import ModelConfig
+from training.pair_augment import FramePhotometrics
+from training.train_stream import StreamAugment
+
+
+def model_config(cfg: dict[str, Any]) -> ModelConfig:
+    """ModelConfig of a training config's ``model`` section (preset + explicit fields)."""
+    m = cfg["model"]
+    base = ModelConfig.from_name(m.get("variant", "final")).to_dict()
+    for key in ("sem_enc_layers", "learned_upsampler"):
+        if m.get(key) is not None:
+            base[key] = m[key]
+    return ModelConfig.from_dict(base)
+
+
+def resolve_amp(amp: str, device: torch.device) -> str:
+    """``run.amp: auto`` -> bf16 on CPUs with native bf16 (AMX / AVX512-BF16), else none."""
+    if amp != "auto":
+        return amp
+    from semarflow_core.cpu_features import cpu_has_fast_bf16
+
+    return "bf16" if device.type == "cpu" and cpu_has_fast_bf16() else "none"
+
+
+def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
+    """The training stream's load-time augmentation from the config's ``data`` section."""
+    return StreamAugment(
+        hflip=bool(data["hflip"]), swap=bool(data["swap"]),
+        crop=tuple(int(v) for v in data["crop"]) if data["crop"] else None,
+        scale=(float(data["scale"][0]), float(data["scale"][1])),
+        blank_semantics=float(data["blank_semantics"]),
+        photometric=FramePhotometrics.from_dict(data["photometric"]), flow_gt=flow_gt)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"run.device is {name!r} but CUDA is not available")
+    return dev
