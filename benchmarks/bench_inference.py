@@ -11,6 +11,10 @@ weights. Our paths (finest output only, the estimator's way):
   openvino_fp32 / _bf16       the ONNX export compiled by OpenVINO (uint8 inputs in graph)
   estimate                    `FlowEstimator.estimate` with the defaults (engine and
                               precision auto) on uint8 frames: the node's path end to end
+  torch_compiled_fp32 / _bf16 (only when asked for) torch_fp32 / _bf16 through
+                              `torch.compile` (inductor, frozen weights): the record of
+                              why the product has no compile option (docs/node.md)
+Each step's first call (engine set-up, compilation) is reported separately (first_call_s).
 Configurations are interleaved round by round so background load hits all of them alike;
 ratios are against `released` for median and minimum wall time and median CPU time. The
 input is a synth-val scene (seed 1,000,000) rendered at the network size; "|d| vs
@@ -38,6 +42,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 STEPS = ("released", "torch_fp32", "torch_bf16", "onnxruntime", "openvino_fp32",
          "openvino_bf16", "estimate")
+EXTRA_STEPS = ("torch_compiled_fp32", "torch_compiled_bf16")
 
 
 def _released_forward():
@@ -69,12 +74,15 @@ def build_steps(ckpt, size: tuple[int, int], threads: int, wanted: list[str]) ->
         steps["released"] = lambda: ref_forward(sd, imgs[0], imgs[1], *sems,
                                                 learned=learned)[0].numpy()
     for prec in ("fp32", "bf16"):
-        if f"torch_{prec}" not in wanted:
-            continue
-        model = prepare_for_inference(ckpt.build_model(), "cpu", prec)
         xs = [x.to(DTYPES[prec]).contiguous(memory_format=torch.channels_last)
               for x in (*imgs, *sems)]
-        steps[f"torch_{prec}"] = _torch_step(model, xs)
+        if f"torch_{prec}" in wanted:
+            model = prepare_for_inference(ckpt.build_model(), "cpu", prec)
+            steps[f"torch_{prec}"] = _torch_step(model, xs)
+        if f"torch_compiled_{prec}" in wanted:
+            model = prepare_for_inference(ckpt.build_model(), "cpu", prec, fuse=False)
+            model = torch.compile(model, dynamic=False, options={"freezing": True})
+            steps[f"torch_compiled_{prec}"] = _torch_step(model, xs)
     graph = {"onnxruntime": ("onnxruntime", "fp32"), "openvino_fp32": ("openvino", "fp32"),
              "openvino_bf16": ("openvino", "bf16")}
     for name, (engine, prec) in graph.items():
@@ -108,16 +116,21 @@ def main(argv=None) -> int:
     size = tuple(int(v) for v in args.size.lower().split("x"))
     ckpt = load_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT)
     wanted = [s for s in args.steps.split(",") if s]
-    unknown = set(wanted) - set(STEPS)
+    unknown = set(wanted) - set(STEPS) - set(EXTRA_STEPS)
     if unknown:
-        ap.error(f"unknown steps {sorted(unknown)}; choose from {','.join(STEPS)}")
+        ap.error(f"unknown steps {sorted(unknown)}; choose from "
+                 f"{','.join(STEPS + EXTRA_STEPS)}")
     steps = build_steps(ckpt, size, args.threads, wanted)
     torch.set_num_threads(args.threads)  # (importing the reference resets it)
     times = {k: [] for k in wanted}
     cpu = {k: [] for k in wanted}
+    first, outputs = {}, {}
     with torch.inference_mode():
-        outputs = {k: steps[k]() for k in wanted}  # warm-up, and the outputs compared
-        for k in wanted:
+        for k in wanted:  # first call (set-up, compilation), and the outputs compared
+            t0 = time.perf_counter()
+            outputs[k] = steps[k]()
+            first[k] = time.perf_counter() - t0
+        for k in wanted:  # warm-up
             steps[k]()
         for _ in range(args.rounds):
             for k in wanted:
@@ -135,7 +148,7 @@ def main(argv=None) -> int:
             "speedup": statistics.median(times[base]) / statistics.median(ts),
             "min_speedup": min(times[base]) / min(ts),
             "cpu_speedup": statistics.median(cpu[base]) / statistics.median(cpu[k]),
-            "pairs_per_s": 1.0 / statistics.median(ts),
+            "pairs_per_s": 1.0 / statistics.median(ts), "first_call_s": first[k],
             "d_vs_torch_fp32": float(np.linalg.norm(outputs[k] - ref, axis=1).mean()),
         }
         if hasattr(steps[k], "chosen"):
@@ -154,7 +167,8 @@ def main(argv=None) -> int:
         print(f"  {k:<14} median {r['median_ms']:7.1f} ms x{r['speedup']:5.2f}  "
               f"min {r['min_ms']:7.1f} ms x{r['min_speedup']:5.2f}  "
               f"cpu {r['cpu_ms']:7.1f} ms x{r['cpu_speedup']:5.2f}  "
-              f"{r['pairs_per_s']:5.1f}/s  |d| vs torch_fp32 {r['d_vs_torch_fp32']:.4f} px"
+              f"{r['pairs_per_s']:5.1f}/s  first {r['first_call_s']:6.1f} s  "
+              f"|d| vs torch_fp32 {r['d_vs_torch_fp32']:.4f} px"
               + extra)
     return 0
 
