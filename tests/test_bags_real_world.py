@@ -231,3 +231,34 @@ def test_messages_name_the_encoding_the_option_and_absent_topics(tmp_path: Path,
     with pytest.raises(SystemExit) as ei:  # argparse: usage line + one error line
         main(["bag2dataset", str(bag), str(tmp_path / "ds"), "--max-frame-gap", "0"])
     assert ei.value.code == 2 and "--max-frame-gap" in capsys.readouterr().err
+
+
+def test_bare_mcap_from_the_mcap_library_with_compressed_camera(tmp_path: Path):
+    """A bare .mcap written by another tool (mcap_ros2's writer, ros2msg schemas, no
+    rosbag2 metadata at all), compressed camera only, replayed with --copy-input."""
+    from mcap_ros2.writer import Writer
+
+    from semarflow_core.compressed_image import encode_compressed
+
+    cam = "/cam/image_raw/compressed"
+    path = tmp_path / "foxglove.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        schema = w.register_msgdef(rf.COMPRESSED, rf.TS.generate_msgdef(rf.COMPRESSED,
+                                                                         ros_version=2)[0])
+        for k in range(4):
+            f = encode_compressed(rf.textured(k), "png")
+            sec, nsec = divmod(T0 + k * DT, 1_000_000_000)
+            w.write_message(topic=cam, schema=schema, log_time=T0 + k * DT,
+                            publish_time=T0 + k * DT, message={
+                                "header": {"stamp": {"sec": sec, "nanosec": nsec},
+                                           "frame_id": "c"},
+                                "format": f["format"], "data": f["data"]})
+        w.finish()
+    est = RecordingEstimator(uses_semantics=False)
+    s = replay_bag(path, tmp_path / "o", estimator=est, image_topic=cam, copy_input=True,
+                   progress=False)
+    assert s.pairs_processed == 3
+    np.testing.assert_array_equal(est.calls[0][0], rf.textured(0))  # PNG: exact, RGB
+    out = rf.read_mcap(tmp_path / "o")
+    assert len(out[cam]) == 4 and len(out["/semarflow/flow"]) == 3
