@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from semarflow_core.errors import DatasetError
+from semarflow_core.flow_resize import resize_flow
 from training.datasets import sequences
 from training.losses import census_distance, occlusion_fb, resize_area, warp
 
@@ -109,14 +109,6 @@ def pair_score(img1: torch.Tensor, img2: torch.Tensor, flow12: torch.Tensor,
     return float((dist * mask).sum()), float(mask.sum()), float(interior.sum())
 
 
-def _to_gt_size(flow: torch.Tensor, gh: int, gw: int) -> np.ndarray:
-    h, w = flow.shape[-2:]
-    if (gh, gw) != (h, w):
-        flow = F.interpolate(flow, size=(gh, gw), mode="bilinear", align_corners=True)
-        flow = flow * torch.tensor([gw / w, gh / h], device=flow.device).view(1, 2, 1, 1)
-    return flow[0].permute(1, 2, 0).cpu().numpy()
-
-
 def scored_indices(n: int, limit: int) -> list[int]:
     """All pairs, or `limit` pairs spread evenly over the set (limit 0 = all)."""
     if not limit or limit >= n:
@@ -148,9 +140,8 @@ def evaluate_nogt(model: torch.nn.Module, ds: Dataset, device: torch.device,
         c, p, n = pair_score(img1, img2, f12, f21)
         census, passing, pixels = census + c, passing + p, pixels + n
         if "flow" in item:
-            gh, gw = item["flow"].shape[:2]
-            per_pair.append(evaluate_pair(_to_gt_size(f12, gh, gw), item["flow"],
-                                          item["valid_occ"]))
+            pred = resize_flow(f12, item["flow"].shape[:2])[0].permute(1, 2, 0).cpu().numpy()
+            per_pair.append(evaluate_pair(pred, item["flow"], item["valid_occ"]))
     res = {"census_fb": census / max(passing, 1.0), "fb_pass": passing / max(pixels, 1.0),
            "pairs": float(len(idx))}
     if per_pair:
