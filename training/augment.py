@@ -27,7 +27,8 @@ IGNORE = 255
 
 @dataclass
 class ARConfig:
-    """Parameters of the AR pass (FACTS.md; ranges are half-widths unless a pair)."""
+    """Parameters of the AR pass (docs/method.md, "AR self-supervision"; ranges are
+    half-widths unless a pair)."""
 
     brightness: float = 0.5          # factor U(1 - b, 1 + b), same for both frames
     contrast: float = 0.0

@@ -1,6 +1,7 @@
 """Unsupervised flow losses: warping, occlusion masks, photometric distances, smoothness.
 
-Everything follows the SemARFlow / ARFlow recipe (see FACTS.md):
+Everything follows the SemARFlow / ARFlow recipe (docs/method.md, "Occlusion" and
+"Photometric loss"):
 - occlusion by forward-backward consistency (|F12 + F21(x + F12)|^2 > 0.01 (|F12|^2 +
   |F21(x + F12)|^2) + 0.5) or, early in training, by the backward "range map" test;
 - photometric distances L1, SSIM (3x3) and census (3x3 soft ternary) between an image and
@@ -161,7 +162,7 @@ class PhotometricWeights:
 
 @dataclass
 class PhotometricConfig:
-    """Settings of `photometric_loss` (see FACTS.md)."""
+    """Settings of `photometric_loss` (docs/method.md, "Photometric loss")."""
 
     level_weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0, 0.0)
     smooth_weight: float = 0.0

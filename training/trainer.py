@@ -1,6 +1,6 @@
 """The SemARFlow trainer: schedule, three passes, checkpoints, exact resume, validation, DDP.
 
-One iteration (FACTS.md):
+One iteration (docs/method.md, "Schedule"):
 1. first pass on (img1, img2, sem1, sem2), forward and backward flow; photometric loss
    (L1 + SSIM before `loss.stage1`, census after; range-map occlusion before, fw-bw after);
 2. from `ar.start`: the AR pass (training.augment) on the transformed sample, masked L1
