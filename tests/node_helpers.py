@@ -64,6 +64,18 @@ def start_node(domain_id: int, log: Path, ros_args: list[str],
                             env=dict(ros_env(domain_id), **(env or {})))
 
 
+def stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    """SIGTERM (a clean exit frees the process's Fast DDS shared-memory segment, which a
+    SIGKILL leaves in /dev/shm), then SIGKILL if it does not exit in time."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def scene(k: int, h: int = 96, w: int = 160, dx: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Frame k of a textured scene translating right by `dx` px per frame with a car box.
 

@@ -18,7 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from node_helpers import make_checkpoint, pick_domain_id, ros_env, start_node
+from node_helpers import make_checkpoint, pick_domain_id, ros_env, start_node, stop
 
 from semarflow_ros import dds_profile
 
@@ -60,9 +60,7 @@ def test_shipped_profile_delivers_large_best_effort_frames_end_to_end(tmp_path):
         got = json.loads(result.read_text())
     finally:
         for p in (consumer, node):
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+            stop(p)
     log = (tmp_path / "node.log").read_text()
     flows = set(got["stamps"])
     assert len(flows) >= 0.9 * (FRAMES - 1), (

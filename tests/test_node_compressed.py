@@ -19,6 +19,7 @@ from node_helpers import (
     pick_domain_id,
     scene,
     start_node,
+    stop,
 )
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage
@@ -86,6 +87,4 @@ def test_compressed_camera_and_png_semantics_give_the_estimators_flow(tmp_path):
         assert "PNG" in (tmp_path / "node.log").read_text()
     finally:
         h.close()
-        if node.poll() is None:
-            node.kill()
-            node.wait()
+        stop(node)
