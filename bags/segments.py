@@ -52,7 +52,7 @@ class SequenceSplitter:
             return None
         kind = ("clock jumped backwards" if broken.kind == "backwards"
                 else "frame gap > max_frame_gap")
-        self.skipped[f"{kind}: new sequence started"] += 1
+        self.skipped[f"{kind} (new sequence, no frame lost)"] += 1
         return self._end_part()
 
     def _end_part(self) -> list[Row]:

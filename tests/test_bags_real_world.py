@@ -189,7 +189,7 @@ def test_backward_clock_jump_breaks_pairs_and_starts_a_new_sequence(tmp_path, mo
     assert meta["split"]["train"] == ["jump", "jump.part2"]
     res = summary.sequences[0]  # resumed: the real totals of the first run, parts included
     assert res.reused == summary.frames == 9 and res.parts == ["jump.part2"]
-    assert res.skipped["clock jumped backwards: new sequence started"] == 1
+    assert res.skipped["clock jumped backwards (new sequence, no frame lost)"] == 1
 
 
 def test_labels_just_before_the_image_keep_the_last_frame(tmp_path: Path):
