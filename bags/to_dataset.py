@@ -101,7 +101,8 @@ class ConvertSummary:
 
     def lines(self) -> list[str]:
         fps = self.frames / self.elapsed_s if self.elapsed_s > 0 else 0.0
-        out = [f"wrote {self.frames} frames in {sum(1 + len(s.parts) for s in self.sequences)} sequence(s) to "
+        n_seq = sum(1 + len(s.parts) for s in self.sequences)  # parts: bags/segments.py
+        out = [f"wrote {self.frames} frames in {n_seq} sequence(s) to "
                f"{self.out_dir} in {self.elapsed_s:.1f} s ({fps:.1f} frames/s); "
                f"train: {len(self.split['train'])}, val: {len(self.split['val'])}"]
         for s in self.sequences:

@@ -187,6 +187,7 @@ def test_backward_clock_jump_breaks_pairs_and_starts_a_new_sequence(tmp_path, mo
     assert [st for _, st in layout.read_index("jump.part2")] == stamps[5:]
     meta = json.loads((tmp_path / "ds" / "meta.json").read_text())
     assert meta["split"]["train"] == ["jump", "jump.part2"]
+    assert summary.lines()[0].startswith("wrote 9 frames in 2 sequence(s)")
     res = summary.sequences[0]  # resumed: the real totals of the first run, parts included
     assert res.reused == summary.frames == 9 and res.parts == ["jump.part2"]
     assert res.skipped["clock jumped backwards (new sequence, no frame lost)"] == 1
