@@ -450,12 +450,15 @@ class Trainer:
         if st["model_config"] != self.mcfg.to_dict():
             raise CheckpointError(f"{path}: model config {st['model_config']} differs from "
                                   f"the run's {self.mcfg.to_dict()}")
-        self.model.load_state_dict(st["model"])
+        self.model.load_state_dict({k: v.float() for k, v in st["model"].items()})
+        self.iteration = int(st["iteration"])
+        self.best = st["best"]
+        if st.get("partial"):  # a committed snapshot (training.run_snapshot): weights only
+            self._reseed(self.iteration)
+            return
         self.optimizer.load_state_dict(st["optimizer"])
         self.scaler.load_state_dict(st["scaler"])
         self.cache.load_state_dict(st["cache"])
-        self.iteration = int(st["iteration"])
-        self.best = st["best"]
         rng = st["rng"]
         random.setstate(rng["python"])
         n = rng["numpy"]
@@ -464,6 +467,16 @@ class Trainer:
         self.gen.set_state(rng["gen"])
         if "cuda" in rng and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(rng["cuda"])
+
+
+    def _reseed(self, iteration: int) -> None:
+        """Fresh RNG streams for a run continued from weights only (a snapshot): Adam's
+        moments and the occluder cache start empty and refill within a few iterations."""
+        seed = int(self.cfg["seed"]) * 1_000_003 + iteration
+        random.seed(seed)
+        np.random.seed(seed % 2**32)
+        torch.manual_seed(seed)
+        self.gen.manual_seed(seed * 1000 + self.rank + 1)
 
 
 def _check_run_dir(path: Path) -> None:
