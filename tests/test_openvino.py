@@ -156,3 +156,17 @@ def test_model_without_semantics_runs_on_openvino(tmp_path, monkeypatch):
                         precision="fp32")
     assert not est.uses_semantics
     assert np.abs(est.estimate(img1, img2).forward - ref.forward).max() < 0.01
+
+
+def test_cache_keeps_only_the_most_recently_used_models(tmp_path):
+    import os
+
+    for k in range(3):  # three IR entries, used at t = 0, 1, 2
+        for suffix in (".xml", ".bin"):
+            f = tmp_path / f"semarflow-m{k}{suffix}"
+            f.write_text("x")
+            os.utime(f, (1000 + k, 1000 + k))
+    cache.touch(tmp_path / "semarflow-m0.xml")  # m0 used again now: m1 is the oldest
+    cache.prune(tmp_path, "semarflow-*.xml", keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "semarflow-m0.bin", "semarflow-m0.xml", "semarflow-m2.bin", "semarflow-m2.xml"]

@@ -8,11 +8,14 @@ Location: $SEMARFLOW_CACHE if set, else $XDG_CACHE_HOME/semarflow, else
   openvino/compiled/                                     OpenVINO's own CACHE_DIR (compiled blobs
                                                          per IR, precision and thread count)
 Every entry is written under a temporary name and renamed into place, so a killed export
-never leaves a half-written model that a later run would load.
+never leaves a half-written model that a later run would load. The cache stays bounded:
+after a new entry is written, only the KEEP most recently used models of its kind (and
+KEEP_COMPILED compiled networks) are kept; an evicted model is simply exported again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 from pathlib import Path
@@ -22,6 +25,8 @@ from semarflow_core.fileutil import atomic_write
 
 # bump when the exported graph changes (model code, export wrapper, pre-processing)
 GRAPH_VERSION = 3
+KEEP = 16
+KEEP_COMPILED = 32
 
 
 def cache_dir() -> Path:
@@ -56,7 +61,29 @@ def exported_onnx(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
     from semarflow_core.model.export import export_onnx
 
     path = onnx_path(ckpt, size)
-    if not path.exists():
-        with atomic_write(path) as tmp:
-            export_onnx(ckpt.build_model(), tmp, size)
+    if path.exists():
+        touch(path)
+        return path
+    with atomic_write(path) as tmp:
+        export_onnx(ckpt.build_model(), tmp, size)
+    prune(path.parent, "semarflow-*.onnx", KEEP)
     return path
+
+
+def touch(path: Path) -> None:
+    """Mark a cache entry as used now (what `prune` keeps)."""
+    with contextlib.suppress(OSError):
+        os.utime(path)
+
+
+def prune(folder: Path, pattern: str, keep: int) -> None:
+    """Remove all but the `keep` most recently used files matching `pattern` in `folder`
+    (with their .bin for OpenVINO IR); races with another process are harmless."""
+    entries = []
+    for p in folder.glob(pattern):
+        with contextlib.suppress(OSError):
+            entries.append((p.stat().st_mtime, p))
+    for _, p in sorted(entries, reverse=True)[keep:]:
+        for f in (p, p.with_suffix(".bin")) if p.suffix == ".xml" else (p,):
+            with contextlib.suppress(OSError):
+                f.unlink()

@@ -65,6 +65,7 @@ def build_ir(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
     existing .xml always has its complete .bin."""
     xml = ir_path(ckpt, size)
     if xml.exists() and xml.with_suffix(".bin").exists():
+        cache.touch(xml)
         return xml
     ov = _import_openvino()
     model = _with_uint8_inputs(ov, ov.Core().read_model(str(cache.exported_onnx(ckpt, size))))
@@ -81,6 +82,8 @@ def build_ir(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
         for p in (tmp_xml, tmp_bin):
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()
+    cache.prune(xml.parent, "semarflow-*.xml", cache.KEEP)
+    cache.prune(xml.parent / "compiled", "*.blob", cache.KEEP_COMPILED)
     return xml
 
 
