@@ -514,6 +514,25 @@ def test_invalid_parameters_at_start_exit_nonzero_with_a_clear_message(env):
 
 
 # --------------------------------------------------------------------------- shutdown
+def test_zy_incompatible_qos_publisher_is_counted_and_named(env):
+    """A best-effort camera cannot feed the rear node's reliable subscription: the QoS
+    event is counted in /diagnostics and logged with the parameter to change."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+
+    h = env["harness"]
+    pub = h.node.create_publisher(Image, REAR_IMAGE, QoSProfile(
+        depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    try:
+        st = h.status("/rear/flow_node", after=time.monotonic(), timeout=20,
+                      until=lambda r: int(r[2]["incompatible_qos"]) >= 1)
+        assert st is not None, log_of(env, "rear")
+        assert st[0] == 1 and "incompatible QoS" in st[1]
+        assert h.wait(lambda: "qos_reliability" in log_of(env, "rear"), timeout=5)
+    finally:
+        h.node.destroy_publisher(pub)
+
+
 def test_zz_sigterm_and_sigint_exit_cleanly(env):
     for name, sig in (("front", signal.SIGTERM), ("rear", signal.SIGINT)):
         proc = env[name]
