@@ -28,8 +28,8 @@ import torch
 from torch.utils.data import Dataset
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, SequenceLayout
-from semarflow_core.errors import DatasetError
-from semarflow_core.labels import IGNORE, LABELID_TO_TRAINID
+from semarflow_core.errors import DatasetError, InputError
+from semarflow_core.labels import IGNORE, validate_label_map
 
 LABEL_FORMATS = ("trainid", "labelid")
 
@@ -50,10 +50,11 @@ def read_labels(path: str | Path, label_format: str = "trainid") -> np.ndarray:
         raise DatasetError(f"{path}: cannot read semantic map (single-channel PNG expected)")
     if lab.ndim != 2:
         raise DatasetError(f"{path}: semantic map has {lab.shape[2]} channels, expected 1")
-    if label_format == "labelid":
-        return LABELID_TO_TRAINID[np.clip(lab, 0, 255).astype(np.uint8)]
-    lab = lab.astype(np.int64)
-    return np.where(lab < 19, lab, IGNORE).astype(np.uint8)
+    try:  # the one label validator: labelIds read as trainIds train road as traffic light
+        return validate_label_map(lab, label_format, source=str(path),
+                                  hint="label_format: labelid in the dataset config")
+    except InputError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def _require_dir(path: Path, what: str) -> Path:
@@ -314,19 +315,29 @@ class SyntheticPairs(Dataset):
     def __len__(self) -> int:
         return self.num_pairs
 
+    def cache_path(self, seed: int) -> Path | None:
+        """Where the pair of `seed` is cached (None without a cache)."""
+        if self.cache_dir is None:
+            return None
+        h, w = self.size
+        return self.cache_dir / f"{seed}_{h}x{w}_{int(self.noise)}.npz"
+
+    def ensure_cached(self, idx: int) -> None:
+        """Render item `idx` into the cache unless it is there (training.prerender)."""
+        path = self.cache_path(self.seed_offset + int(idx))
+        if path is None or not path.is_file():
+            self._render(self.seed_offset + int(idx))
+
     def _render(self, seed: int) -> dict[str, np.ndarray]:
         keys = ("image1", "image2", "sem1", "sem2", "flow_occ", "valid_occ", "valid_noc",
                 "obj_map")
-        path = None
-        if self.cache_dir is not None:
-            h, w = self.size
-            path = self.cache_dir / f"{seed}_{h}x{w}_{int(self.noise)}.npz"
-            if path.is_file():
-                try:
-                    with np.load(path) as z:
-                        return {k: z[k] for k in keys}
-                except (OSError, ValueError, KeyError):
-                    pass  # a damaged cache entry is rendered again
+        path = self.cache_path(seed)
+        if path is not None and path.is_file():
+            try:
+                with np.load(path) as z:
+                    return {k: z[k] for k in keys}
+            except (OSError, ValueError, KeyError):
+                pass  # a damaged cache entry is rendered again
         d = self.render(seed, size=self.size, noise=self.noise)
         d = {k: np.asarray(d[k]) for k in keys}
         if path is not None:

@@ -61,7 +61,8 @@ class TrainView(Dataset):
     def __len__(self) -> int:  # nominal; the sampler decides what is drawn
         return len(self.dataset)
 
-    def _index(self, n: int) -> int:
+    def index_of(self, n: int) -> int:
+        """The dataset index of sample counter `n`."""
         size = len(self.dataset)
         epoch = n // size
         if epoch != self._perm_epoch:
@@ -71,7 +72,7 @@ class TrainView(Dataset):
 
     def __getitem__(self, n: int) -> dict[str, torch.Tensor]:
         a = self.aug
-        raw = self.dataset[self._index(int(n))]
+        raw = self.dataset[self.index_of(int(n))]
         item = {k: raw[k] for k in PAIR_KEYS}
         if a.flow_gt:
             item["flow"] = torch.as_tensor(raw["flow"]).permute(2, 0, 1).float()
