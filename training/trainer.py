@@ -50,7 +50,7 @@ from training.run_setup import model_config, resolve_amp, resolve_device, stream
 from training.schedule import lr_at
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
 from training.train_stream import CounterSampler, TrainView
-from training.validation import evaluate_sets
+from training.validation import build_val_set, evaluate_sets
 
 STATE_VERSION = 1
 
@@ -118,7 +118,7 @@ class Trainer:
             for i, spec in enumerate(cfg["data"]["val"]):
                 name = spec.get("name", f"val{i}")
                 spec = {k: v for k, v in spec.items() if k != "name"}
-                self.val_sets.append((name, build_dataset(spec, self.size, "optional", True)))
+                self.val_sets.append((name, build_val_set(spec, self.size)))
         self.ckpt_dir = self.run_dir / "checkpoints"
         if resume:
             self._load_state()
@@ -307,6 +307,8 @@ class Trainer:
                 log_fh.write(f"# start at iteration {self.iteration} / {self.total_iters}, "
                              f"world {self.world}, device {self.device}, "
                              f"model {self.mcfg.name}\n")
+            if self.iteration == 0 and r["val_at_start"]:  # the starting weights, as step 0
+                self._validate_and_track(0)
             while self.iteration < self.total_iters:
                 t0 = time.perf_counter()
                 batch = self._next_batch()

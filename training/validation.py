@@ -1,4 +1,5 @@
-"""Validation during training: KITTI metrics of the model on datasets with ground truth."""
+"""Validation during training: KITTI metrics of the model on datasets with ground truth,
+and the no-ground-truth score (training.nogt_validation) on sets without."""
 
 from __future__ import annotations
 
@@ -9,6 +10,16 @@ import torch
 
 from semarflow_core.flow_resize import resize_flow
 from semarflow_core.metrics import aggregate, evaluate_pair
+from training.datasets import build_dataset
+from training.nogt_validation import NOGT_TYPE, build_nogt_dataset, evaluate_nogt
+
+
+def build_val_set(spec: dict[str, Any], size: tuple[int, int]) -> Any:
+    """A validation set from a ``data.val`` spec (without its name): ground truth from
+    training.datasets, or ``type: sequences_nogt`` (no ground truth needed)."""
+    if spec.get("type") == NOGT_TYPE:
+        return build_nogt_dataset(spec, size)
+    return build_dataset(spec, size, "optional", True)
 
 
 @torch.no_grad()
@@ -19,10 +30,15 @@ def evaluate_sets(model: torch.nn.Module, val_sets: list[tuple[str, Any]], devic
 
     The prediction (network size) is resized to the ground truth's resolution and scored
     there, as `semarflow eval` scores a written flow file. `limit` > 0 scores only the first
-    pairs of each set."""
+    pairs of each set. Sets without ground truth get `evaluate_nogt`'s keys (census_fb,
+    fb_pass, ...; `limit` pairs spread over the set)."""
     model.eval()
     results: dict[str, float] = {}
     for name, ds in val_sets:
+        if getattr(ds, "ground_truth", True) is False:
+            res = evaluate_nogt(model, ds, device, one_hot, autocast, limit)
+            results.update({f"{name}/{k}": float(v) for k, v in res.items()})
+            continue
         per_pair = []
         n = len(ds) if not limit else min(limit, len(ds))
         for i in range(n):
