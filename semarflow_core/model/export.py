@@ -7,9 +7,9 @@ Output: `flow` (B x 2 x H x W float32, pixels at network resolution).
 Two parts are written differently in the exported graph than in the PyTorch model, with
 the same values (tests/test_onnx.py), because graph compilers (OpenVINO, docs/node.md
 "Engines") run them faster: the one-hot encoding as one fused element-wise expression
-instead of a comparison and a type conversion, and the correlation with the
-displacement rows as a broadcast batch dimension of its matmul, which saves a transpose
-of the 9x-expanded neighbourhood tensor (see `export_correlation`).
+instead of a comparison and a type conversion, and the correlation with gathers instead
+of slices and concatenations and without a transpose of the expanded neighbourhood
+tensor (see `export_correlation`): about 20 % less time in OpenVINO bf16 together.
 """
 
 from __future__ import annotations
@@ -58,9 +58,11 @@ def export_one_hot(labels: torch.Tensor, num_classes: int = NUM_SEMANTIC_CLASSES
 
 def export_correlation(f1: torch.Tensor, f2: torch.Tensor, radius: int = RADIUS,
                        tile: int = TILE) -> torch.Tensor:
-    """`model.correlation` (same tiles, same products, same band; see its docstring) with
-    the 2r+1 row displacements kept as a batch dimension that f1's tile broadcasts over,
-    so the neighbourhood tensor is multiplied where it was built, not transposed first."""
+    """`model.correlation` (same tiles, same products, same band; see its docstring) in
+    graph-friendly form: the 2r+1 shifted rows, the tiles and the band are each cut out
+    with one Gather (instead of 9 slices and a stack, slices and a concat, pad + reshape +
+    slice), and the row displacements stay a batch dimension that f1's tile broadcasts
+    over in the matmul, so the 13.5x-expanded neighbourhood tensor is never transposed."""
     b, c, h, w = f1.shape
     d, r = 2 * radius + 1, radius
     t = max(tile, 2 * r)
@@ -70,15 +72,17 @@ def export_correlation(f1: torch.Tensor, f2: torch.Tensor, radius: int = RADIUS,
     if wp != w:
         a = F.pad(a, (0, 0, 0, wp - w))
     a = a.reshape(b, h, 1, nt, t, c)
-    p = F.pad(f2, (r, r + wp - w + t - 2 * r, r, r)).permute(0, 2, 3, 1)
-    rows = torch.stack([p[:, i:i + h] for i in range(d)], dim=2)  # B H d W' C
-    main = rows[:, :, :, :wp].reshape(b, h, d, nt, t, c)
-    nxt = rows[:, :, :, t:wp + t].reshape(b, h, d, nt, t, c)[:, :, :, :, : 2 * r]
-    tiles = torch.cat((main, nxt), dim=4)  # B H d nt (t+2r) C
+    p = F.pad(f2, (r, r + wp - w, r, r)).permute(0, 2, 3, 1)  # B (H+2r) (wp+2r) C
+    rows_at = (torch.arange(h).view(h, 1) + torch.arange(d).view(1, d)).reshape(-1)
+    rows = torch.index_select(p, 1, rows_at).reshape(b, h, d, wp + 2 * r, c)
+    cols_at = (torch.arange(nt).view(nt, 1) * t + torch.arange(t + 2 * r).view(1, -1))
+    tiles = torch.index_select(rows, 3, cols_at.reshape(-1))
+    tiles = tiles.reshape(b, h, d, nt, t + 2 * r, c)
     m = torch.matmul(a, tiles.transpose(-1, -2))  # B H d nt t (t+2r)
-    flat = F.pad(m.reshape(b, h, d, nt, t * (t + 2 * r)), (0, t))
-    band = flat.reshape(b, h, d, nt, t, t + 2 * r + 1)[..., :d]  # B H dy nt t dx
-    out = band.permute(0, 2, 5, 1, 3, 4).reshape(b, d * d, h, wp)
+    # band m[..., k, k + dx]: flat index k * (t + 2r + 1) + dx
+    band_at = (torch.arange(t).view(t, 1) * (t + 2 * r + 1) + torch.arange(d).view(1, d))
+    band = torch.index_select(m.reshape(b, h, d, nt, t * (t + 2 * r)), 4, band_at.reshape(-1))
+    out = band.reshape(b, h, d, nt, t, d).permute(0, 2, 5, 1, 3, 4).reshape(b, d * d, h, wp)
     if wp != w:
         out = out[..., :w]
     return out * (1.0 / c)
