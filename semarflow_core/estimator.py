@@ -87,7 +87,7 @@ class FlowEstimator:
     bf16 | fp16 (CUDA). See `semarflow_core.engines`; `engine` and `precision` hold what
     was chosen. The graph engines export the model once per (checkpoint, size) into the
     cache (`semarflow_core.engines.cache`). threads: CPU threads of the engine (default:
-    torch's intra-op thread count).
+    torch's intra-op thread count; for the torch engine it sets that process-wide count).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
@@ -123,6 +123,8 @@ class FlowEstimator:
         self.model: SemARFlow | None = None
         self.session = None  # graph engine: .infer(img1, img2, lab1, lab2) -> 1 x 2 x h x w
         if self.engine == "torch":
+            if threads:
+                torch.set_num_threads(self.threads)  # torch's pool is per process
             self.model = prepare_for_inference(ckpt.build_model(), self.device, self.precision)
         elif self.engine == "openvino":
             from semarflow_core.engines.openvino_engine import OpenVinoEngine

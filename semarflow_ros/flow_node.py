@@ -183,7 +183,8 @@ def _make_node_class():  # rclpy is imported only when a node is really started
             self._worker.start()
             self.create_timer(1.0, self._publish_diagnostics)
             self.get_logger().info(
-                f"ready: model {self.estimator.describe()} (network input), "
+                f"ready: {self.estimator.describe()} (engine, precision, device, network "
+                "input, threads), "
                 + ("image + semantic input" if self.uses_semantics
                    else "image only (checkpoint takes no semantics; boundaries ungated)"))
 
