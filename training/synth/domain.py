@@ -5,9 +5,9 @@ the road, level) in daylight. A `CaptureDomain` changes what a fleet's own camer
 change: focal length, mounting height and pitch, a colour cast of the sensor, exposure, and
 dusk light (low sun, dim ambient light, an orange horizon, a warm cast). The default
 instance changes nothing, and the renderer skips every domain step for it, so default output
-stays byte-identical (the training cache and synth-val stay valid; see
-docs/synthetic_scenes.md). Used by `semarflow synth --bag ... --focal-scale ...` and the
-domain-shift benchmark (docs/training.md, "Adapting to your camera").
+stays byte-identical (the training cache and synth-val stay valid). Used by
+`semarflow synth --bag ... --focal-scale ...` and the domain-shift benchmark
+(docs/training.md, "Adapting to your camera").
 """
 
 from __future__ import annotations
