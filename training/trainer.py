@@ -488,9 +488,11 @@ def _check_run_dir(path: Path) -> None:
 
 def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
                  resume: str | Path | None = None, max_iters: int | None = None,
-                 overrides: list[str] | None = None) -> dict[str, Any]:
-    """Entry point of `semarflow train` (and of torchrun workers)."""
+                 overrides: list[str] | None = None, force: bool = False) -> dict[str, Any]:
+    """Entry point of `semarflow train` (and of torchrun workers). A new run never writes
+    into an earlier one (`training.run_dir.claim_new_run_dir`; `force` moves it aside)."""
     from training.config import load_config
+    from training.run_dir import claim_new_run_dir
 
     if resume is not None:
         run_dir = Path(resume)
@@ -502,6 +504,7 @@ def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
         cfg = config
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = Path(out) if out else Path("runs") / f"{cfg['name']}-{stamp}"
+        claim_new_run_dir(run_dir, force)
     trainer = Trainer(cfg, run_dir, resume=resume is not None, max_iters=max_iters)
     try:
         result = trainer.train()

@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-iters", type=int, default=None,
                         help="stop after this many iterations (the schedule still follows "
                              "optim.iters; change that with --set optim.iters=N)")
+    parser.add_argument("--force", action="store_true",
+                        help="with --out: move an earlier run in DIR aside (DIR.old-N) and "
+                        "start a new one (without it, an existing run is refused)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a config key (YAML value); "
                         "repeatable, e.g. --set optim.batch_size=2")
@@ -41,9 +44,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("a CONFIG file (or --resume DIR) is required")
     if args.max_iters is not None and args.max_iters < 0:
         raise InputError("--max-iters must be >= 0")
+    if args.force and args.resume:
+        raise InputError("--force starts a new run (moving an earlier one aside); it cannot "
+                         "be combined with --resume")
     cfg = None if args.resume else load_config(args.config, args.overrides)
     result = run_training(cfg, out=args.out, resume=args.resume, max_iters=args.max_iters,
-                          overrides=args.overrides if args.resume else None)
+                          overrides=args.overrides if args.resume else None, force=args.force)
     import os
 
     if int(os.environ.get("RANK", "0")) != 0:
