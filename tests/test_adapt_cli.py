@@ -125,6 +125,8 @@ def test_rerun_continues_then_says_finished_and_refuses_other_bags(adapted, caps
     assert main(["adapt", str(paths[0]), str(run.parent / "nope"), "--out", str(fresh)]) == 2
     assert main(["adapt", str(paths[0]), "--out", str(paths[0] / "run")]) == 2
     assert "inside the input" in capsys.readouterr().err
+    assert main(["adapt", str(paths[0]), "--semantic-topic", "/seg", "--out", str(fresh)]) == 2
+    assert "/seg" in capsys.readouterr().err
     assert not fresh.exists() and not (paths[0] / "run").exists()
 
 

@@ -101,15 +101,16 @@ def _claim_run_dir(run: Path, marker: dict[str, Any]) -> None:
     write_json(path, marker)
 
 
-def _check_inputs(args: argparse.Namespace, ckpt: Path) -> None:
-    """Every bag opens and RUN neither is, holds nor lies in an input — before RUN is
-    created (a typo in a bag name leaves nothing behind)."""
+def _check_inputs(args: argparse.Namespace, ckpt: Path, opts: Any) -> None:
+    """Every bag opens and has the topics, and RUN neither is, holds nor lies in an input
+    — before RUN is created (a typo in a bag or topic name leaves nothing behind)."""
     from bags.io import BagReader
+    from bags.to_dataset import require_topics
     from semarflow_core.fileutil import check_outputs
 
     for bag in [*args.bags, *args.val_bags]:
-        with BagReader(bag):
-            pass
+        with BagReader(bag) as reader:
+            require_topics(reader, opts)
     check_outputs([*args.bags, *args.val_bags, ckpt, args.config], [args.out], kind="dir")
 
 
@@ -141,12 +142,11 @@ def run(args: argparse.Namespace) -> int:
     if not args.config.is_file():
         raise InputError(f"{args.config}: recipe not found")
     run_dir = args.out
-    _check_inputs(args, ckpt)
-    _claim_run_dir(run_dir, _marker_data(args))
-
     opts = ConvertOptions(image_topic=args.image_topic, semantic_topic=args.semantic_topic,
                           semantic_format=args.semantic_format, stride=args.stride,
                           min_flow_px=args.min_flow_px, sync_tolerance_s=args.sync_tolerance)
+    _check_inputs(args, ckpt, opts)
+    _claim_run_dir(run_dir, _marker_data(args))
     data = prepare(args.bags, run_dir, opts, val_bags=args.val_bags,
                    val_fraction=args.val_fraction, gt_topic=args.gt_topic,
                    progress=not args.no_progress)
