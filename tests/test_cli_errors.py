@@ -141,3 +141,7 @@ def test_bad_values(inputs, capsys, tmp_path):
     refused(capsys, [*to_ds, "--min-flow-px", "nan"], "--min-flow-px")
     refused(capsys, [*to_ds, "--val-fraction", "nan"], "--val-fraction")
     assert not (tmp_path / "out").exists() and not (tmp_path / "ds").exists()
+    play = ["play", str(r / "bag"), "--quiet"]
+    refused(capsys, [*play, "--start", "nan"], "--start", "finite")
+    refused(capsys, [*play, "--rate", "inf"], "--rate", "finite")
+    refused(capsys, [*play, "--delay", "inf"], "--delay", "finite")  # used to wait forever

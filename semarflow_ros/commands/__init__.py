@@ -65,3 +65,11 @@ def fraction_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text!r}")
     return value
 
+
+
+def positive_float_arg(text: str) -> float:
+    """argparse type for a finite number > 0 (a rate or a factor)."""
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value

@@ -12,19 +12,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from . import positive_float_arg, seconds_arg
+
 HELP = "Publish a bag's messages to live ROS 2 topics with recorded timing"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("in_bag", type=Path, help="rosbag2 bag (MCAP or sqlite3)")
-    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--rate", type=positive_float_arg, default=1.0,
+                        help="playback speed factor")
     parser.add_argument("--loop", action="store_true", help="start again at the end")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
-    parser.add_argument("--start", type=float, default=None, metavar="S",
+    parser.add_argument("--start", type=seconds_arg, default=None, metavar="S",
                         help="start S seconds after the beginning of the bag")
-    parser.add_argument("--delay", type=float, default=0.0, metavar="S",
+    parser.add_argument("--delay", type=seconds_arg, default=0.0, metavar="S",
                         help="wait S seconds before the first message (discovery)")
-    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+    parser.add_argument("--wait-for-subscribers", type=seconds_arg, default=0.0, metavar="S",
                         help="wait up to S seconds until every topic has a subscriber")
     parser.add_argument("--clock", action="store_true", help="also publish /clock (bag time)")
     parser.add_argument("--quiet", action="store_true", help="no summary")
