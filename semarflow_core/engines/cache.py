@@ -24,7 +24,7 @@ from semarflow_core.checkpoint import Checkpoint
 from semarflow_core.fileutil import atomic_write
 
 # bump when the exported graph changes (model code, export wrapper, pre-processing)
-GRAPH_VERSION = 4
+GRAPH_VERSION = 5
 KEEP = 16
 KEEP_COMPILED = 32
 

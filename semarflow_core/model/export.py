@@ -51,9 +51,11 @@ class OnnxFlowModel(nn.Module):
 
 def export_one_hot(labels: torch.Tensor, num_classes: int = NUM_SEMANTIC_CLASSES) -> torch.Tensor:
     """`one_hot_labels` for integer labels: max(0, 1 - |label - c|) is 1 where label == c
-    and 0 elsewhere (255 = ignore gives all zeros), one element-wise kernel in a graph."""
-    classes = torch.arange(num_classes, dtype=torch.float32).view(1, num_classes, 1, 1)
-    return torch.relu(1.0 - (labels.float().unsqueeze(1) - classes).abs())
+    and 0 elsewhere (255 = ignore gives all zeros), one element-wise kernel in a graph.
+    Built channels-last and then permuted, which is the layout the first convolution
+    reads, so OpenVINO writes it there directly instead of reordering it afterwards."""
+    classes = torch.arange(num_classes, dtype=torch.float32)
+    return torch.relu(1.0 - (labels.float().unsqueeze(-1) - classes).abs()).permute(0, 3, 1, 2)
 
 
 def export_correlation(f1: torch.Tensor, f2: torch.Tensor, radius: int = RADIUS,
