@@ -12,6 +12,7 @@ import contextlib
 import errno
 import glob
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
@@ -20,6 +21,8 @@ from pathlib import Path
 from semarflow_core.errors import InputError
 
 PathLike = str | os.PathLike[str]
+# torch.save reports a failed write (full disk) as a RuntimeError from its zip writer
+_TORCH_WRITE_FAILED = re.compile(r"inline_container\.cc|PytorchStreamWriter failed writing")
 
 
 def _target_error(exc: OSError, target: Path) -> OSError:
@@ -61,6 +64,8 @@ def atomic_write(path: PathLike) -> Iterator[Path]:
             tmp.unlink()
         if isinstance(exc, OSError) and exc.filename in (None, tmp_name, str(tmp)):
             raise _target_error(exc, target) from None
+        if isinstance(exc, RuntimeError) and _TORCH_WRITE_FAILED.search(str(exc)):
+            raise _target_error(OSError(errno.EIO, "write failed: disk full?"), target) from None
         raise
 
 

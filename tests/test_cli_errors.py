@@ -103,11 +103,13 @@ def test_full_disk(inputs, tmp_path):
         from semarflow_ros.cli import main
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (1500, resource.RLIM_INFINITY))
-        base = {_infer(inputs)!r}
+        base = {_infer(inputs, "--engine", "torch")!r}  # no engine cache written meanwhile
         for name, extra in {runs!r}.items():
             if name == "color":  # the flow (larger than the colour image) is kept in memory
                 flow_io.write_flow = lambda *a, **k: None
             print(name, main(base + extra), file=sys.stderr, flush=True)
+        print("ckpt", main(["import-official", {str(inputs / "official.pth.tar")!r}, "m.pt"]),
+              file=sys.stderr, flush=True)  # torch.save's failed write
     """)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, text=True,
@@ -115,10 +117,11 @@ def test_full_disk(inputs, tmp_path):
     err = proc.stderr
     assert proc.returncode == 0 and "Traceback" not in err, err
     lines = err.splitlines()
-    for name in runs:
+    for name in [*runs, "ckpt"]:
         assert f"{name} 2" in lines, err
     for name in ("f.flo", "f.npy", "c.png"):
         assert f"semarflow infer: error: {name}: cannot write (" in err, err
+    assert "semarflow import-official: error: m.pt: cannot write (" in err, err
     assert list(tmp_path.iterdir()) == [], err
 
 
