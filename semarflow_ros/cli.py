@@ -88,10 +88,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             print(f"{PROG} {__version__}")
             return 0
-        if ns.command is None:
+        if ns.command is None and not _rest:
             parser.print_help()
-            return 0 if not args else 2
-        parser.print_usage(sys.stderr)
+            return 0
+        if ns.command is None:
+            print(f"{PROG}: error: unknown option {_rest[0]!r} (see `{PROG} --help`)",
+                  file=sys.stderr)
+            return 2
         print(f"{PROG}: error: unknown command {ns.command!r} (see `{PROG} --help`)",
               file=sys.stderr)
         return 2

@@ -148,3 +148,10 @@ def test_bad_values(inputs, capsys, tmp_path):
     refused(capsys, [*play, "--start", "nan"], "--start", "finite")
     refused(capsys, [*play, "--rate", "inf"], "--rate", "finite")
     refused(capsys, [*play, "--delay", "inf"], "--delay", "finite")  # used to wait forever
+
+
+def test_unknown_commands_and_options_are_one_line(capsys):
+    refused(capsys, ["frobnicate"], "unknown command 'frobnicate'")
+    refused(capsys, ["--bogus"], "unknown option '--bogus'")
+    refused(capsys, ["eval", "a", "b", "--bogus"], "unrecognized arguments", "semarflow eval --help")
+    refused(capsys, ["eval"], "required: pred, gt")
