@@ -153,5 +153,6 @@ def test_bad_values(inputs, capsys, tmp_path):
 def test_unknown_commands_and_options_are_one_line(capsys):
     refused(capsys, ["frobnicate"], "unknown command 'frobnicate'")
     refused(capsys, ["--bogus"], "unknown option '--bogus'")
-    refused(capsys, ["eval", "a", "b", "--bogus"], "unrecognized arguments", "semarflow eval --help")
+    refused(capsys, ["eval", "a", "b", "--bogus"], "unrecognized arguments",
+            "semarflow eval --help")
     refused(capsys, ["eval"], "required: pred, gt")
