@@ -139,7 +139,7 @@ class FlowEstimator:
         """e.g. 'openvino bf16 on cpu, 128x384, 2 threads' (diagnostics, logs)."""
         h, w = self.input_size
         return (f"{self.engine} {self.precision} on {self.device}, {h}x{w}, "
-                f"{self.threads} threads")
+                f"{self.threads} thread{'s' if self.threads != 1 else ''}")
 
     @property
     def uses_semantics(self) -> bool:
