@@ -46,6 +46,7 @@ from training.losses import (
     supervised_flow_loss,
     visibility,
 )
+from training.rng_state import capture_rng, reseed, restore_rng
 from training.run_setup import model_config, resolve_amp, resolve_device, stream_augment
 from training.schedule import lr_at
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
@@ -402,16 +403,6 @@ class Trainer:
         save_checkpoint(path, self.mcfg, self.model.state_dict(), meta)
 
     def state_dict(self) -> dict[str, Any]:
-        np_state = np.random.get_state()
-        rng = {
-            "python": random.getstate(),
-            "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)),
-                      int(np_state[2]), int(np_state[3]), float(np_state[4])],
-            "torch": torch.get_rng_state(),
-            "gen": self.gen.get_state(),
-        }
-        if torch.cuda.is_available():
-            rng["cuda"] = torch.cuda.get_rng_state_all()
         return {
             "version": STATE_VERSION,
             "iteration": self.iteration,
@@ -421,7 +412,7 @@ class Trainer:
             "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
             "optimizer": self.optimizer.state_dict(),
             "scaler": self.scaler.state_dict(),
-            "rng": rng,
+            "rng": capture_rng(self.gen),
             "cache": self.cache.state_dict(),
             "model_config": self.mcfg.to_dict(),
         }
@@ -455,30 +446,14 @@ class Trainer:
         self.model.load_state_dict({k: v.float() for k, v in st["model"].items()})
         self.iteration = int(st["iteration"])
         self.best = st["best"]
-        if st.get("partial"):  # a committed snapshot (training.run_snapshot): weights only
-            self._reseed(self.iteration)
+        if st.get("partial"):  # a committed snapshot (training.run_snapshot): weights only;
+            # Adam's moments and the occluder cache start empty and refill within iterations
+            reseed(int(self.cfg["seed"]) * 1_000_003 + self.iteration, self.gen, self.rank)
             return
         self.optimizer.load_state_dict(st["optimizer"])
         self.scaler.load_state_dict(st["scaler"])
         self.cache.load_state_dict(st["cache"])
-        rng = st["rng"]
-        random.setstate(rng["python"])
-        n = rng["numpy"]
-        np.random.set_state((n[0], n[1].numpy().astype(np.uint32), n[2], n[3], n[4]))
-        torch.set_rng_state(rng["torch"])
-        self.gen.set_state(rng["gen"])
-        if "cuda" in rng and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(rng["cuda"])
-
-
-    def _reseed(self, iteration: int) -> None:
-        """Fresh RNG streams for a run continued from weights only (a snapshot): Adam's
-        moments and the occluder cache start empty and refill within a few iterations."""
-        seed = int(self.cfg["seed"]) * 1_000_003 + iteration
-        random.seed(seed)
-        np.random.seed(seed % 2**32)
-        torch.manual_seed(seed)
-        self.gen.manual_seed(seed * 1000 + self.rank + 1)
+        restore_rng(st["rng"], self.gen)
 
 
 def _check_run_dir(path: Path) -> None:
