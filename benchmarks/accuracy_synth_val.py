@@ -58,11 +58,12 @@ def zero(img1, _img2, _s1, _s2) -> np.ndarray:
 
 
 def model_method(checkpoint: str | None, precision: str,
-                 input_size: tuple[int, int] | None = None) -> FlowFn:
+                 input_size: tuple[int, int] | None = None, engine: str = "torch") -> FlowFn:
     from semarflow_core.estimator import FlowEstimator
 
     kwargs = {"input_size": input_size} if input_size else {}
-    est = FlowEstimator(checkpoint=checkpoint, device="cpu", precision=precision, **kwargs)
+    est = FlowEstimator(checkpoint=checkpoint, device="cpu", precision=precision,
+                        engine=engine, **kwargs)
 
     def fn(img1, img2, s1, s2):
         if est.uses_semantics:
@@ -250,6 +251,9 @@ def main() -> int:
                         help="model checkpoints to evaluate (default: the bundled model)")
     parser.add_argument("--methods", default="zero,dis_fast,dis_medium,farneback,model")
     parser.add_argument("--precisions", default="fp32,bf16")
+    parser.add_argument("--engine", default="torch",
+                        help="inference engine of the model rows (torch = the reference; "
+                             "auto = the node's default path; openvino, onnxruntime)")
     parser.add_argument("--input-sizes", default="",
                         help="network sizes to evaluate, e.g. 256x832,128x384 (default: the "
                              "estimator's default)")
@@ -301,7 +305,7 @@ def main() -> int:
                 for size in sizes or [None]:
                     tag = f" @{size[0]}x{size[1]}" if size else ""
                     for prec in args.precisions.split(","):
-                        fn = model_method(path, prec, size)
+                        fn = model_method(path, prec, size, args.engine)
                         for sem in sem_modes:
                             label = "" if sem == "true" else f" sem={sem}"
                             methods[f"{name}{tag} {prec}{label}"] = (fn, sem)

@@ -1,5 +1,5 @@
 # Bundled model v2: one long run on procedural street scenes rendered at the paper's
-# 256 x 832 and cut into random 192 x 448 crops after a 0.8-1.25x rescale (the network
+# 256 x 832 and cut into random 192 x 448 crops (batch 2) after a 0.8-1.25x rescale (the network
 # trains at the pixel scale it infers at), with camera-like photometric differences between
 # the frames, 10 % of pairs without label maps, and two training signals at once: the
 # paper's unsupervised passes (census + forward-backward occlusion, AR pass, semantic
@@ -28,7 +28,7 @@ data:
        cache_dir: runs/synth_cache}
 optim:
   iters: 40000
-  batch_size: 4
+  batch_size: 2
   lr:
     - {start: 0, type: onecycle, max_lr: 4.0e-4, pct_start: 0.02}
 loss:
