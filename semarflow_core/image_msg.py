@@ -135,7 +135,7 @@ def validate_labels(labels: np.ndarray, label_format: str) -> None:
     from semarflow_core.labels import validate_label_map
 
     validate_label_map(labels, label_format, source="semantic map",
-                       hint="--semantic-format labelid")
+                       hint="--semantic-format labelid (node: -p semantic_format:=labelid)")
 
 
 def image_to_flow(msg: Any) -> np.ndarray:

@@ -12,10 +12,9 @@ fp32 on other CPUs, fp16 on CUDA.
 
 from __future__ import annotations
 
-import functools
 import importlib.util
-from pathlib import Path
 
+from semarflow_core.cpu_features import BF16_FLAGS, cpu_flags
 from semarflow_core.errors import InputError
 
 ENGINES = ("auto", "torch", "onnxruntime", "openvino")
@@ -27,29 +26,14 @@ SUPPORTED = {
     ("onnxruntime", "cpu"): ("fp32",),
     ("openvino", "cpu"): ("fp32", "bf16"),
 }
-BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
-
-
-@functools.lru_cache(maxsize=1)
-def cpu_flags() -> frozenset[str]:
-    """The CPU feature flags of /proc/cpuinfo (empty where there is none, e.g. macOS)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return frozenset()
-    for line in text.splitlines():
-        if line.startswith("flags"):
-            return frozenset(line.split(":", 1)[1].split())
-    return frozenset()
-
-
 def cpu_has_native_bf16() -> bool:
     """True where the CPU computes in bf16 natively (AMX or AVX512-BF16), so bf16 is both
-    fast and the hardware's own rounding. Without /proc/cpuinfo, OpenVINO's
-    OPTIMIZATION_CAPABILITIES decides (it lists BF16 only for such CPUs)."""
+    fast and the hardware's own rounding (`semarflow_core.cpu_features`). Without
+    /proc/cpuinfo, OpenVINO's OPTIMIZATION_CAPABILITIES decides (it lists BF16 only for
+    such CPUs)."""
     flags = cpu_flags()
     if flags:
-        return any(f in flags for f in BF16_CPU_FLAGS)
+        return any(f in flags for f in BF16_FLAGS)
     if not openvino_available():
         return False
     import openvino as ov
