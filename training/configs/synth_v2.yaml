@@ -5,7 +5,10 @@
 # paper's unsupervised passes (census + forward-backward occlusion, AR pass, semantic
 # augmentation) and a supervised multi-scale EPE on the generator's exact flow
 # (pre-training on synthetic data; recipe chosen by the pilot in docs/results.md).
-# Starts from the v1 bundled weights (unsupervised, 2,350 iterations at 128 x 384).
+# Starts from the v1 bundled weights (unsupervised, 2,350 iterations at 128 x 384), with a
+# peak learning rate of 1e-4: at 4e-4 (v1's) the forward-backward visible fraction fell
+# from 0.35 to 0.05 within 400 iterations, starving the unsupervised terms (pilot and a
+# first start of this run, docs/results.md).
 # Resume with `semarflow train --resume RUN`; the schedule spans all 40,000 iterations, so
 # resuming never restarts the learning rate. Commands: docs/training.md.
 base: base_kitti.yaml
@@ -30,7 +33,7 @@ optim:
   iters: 40000
   batch_size: 2
   lr:
-    - {start: 0, type: onecycle, max_lr: 4.0e-4, pct_start: 0.02}
+    - {start: 0, type: onecycle, max_lr: 1.0e-4, pct_start: 0.02}
 loss:
   stage1: 0
   supervised: {weight: 1.0}
