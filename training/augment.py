@@ -14,7 +14,6 @@ All operations are batched tensor ops on the flow's device.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -213,9 +212,3 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
 def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Masked mean L1 between second-pass flow and the transformed first-pass flow."""
     return masked_flow_l1(pred, target.detach(), valid)
-
-
-def rotation_matrix(angle: float) -> torch.Tensor:
-    """2 x 2 rotation matrix (helper for tests and docs)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return torch.tensor([[c, -s], [s, c]])

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import time
 from contextlib import nullcontext
@@ -486,7 +485,3 @@ def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
     finally:
         dist_utils.cleanup()
     return {"run_dir": str(run_dir), "iteration": trainer.iteration, "validation": result}
-
-
-def env_world_size() -> int:
-    return int(os.environ.get("WORLD_SIZE", "1"))

@@ -91,9 +91,3 @@ def world_to_camera(points: np.ndarray, pose: CameraPose) -> np.ndarray:
     d = points - pose.origin()
     return np.stack([d[..., 0] * r[0, j] + d[..., 1] * r[1, j] + d[..., 2] * r[2, j]
                      for j in range(3)], -1)
-
-
-def project(points_cam: np.ndarray, k: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame points (..., 3) -> pixel coordinates (u, v) (no validity check)."""
-    z = points_cam[..., 2]
-    return k.cx + k.fx * points_cam[..., 0] / z, k.cy + k.fy * points_cam[..., 1] / z
