@@ -23,3 +23,7 @@ class CheckpointError(SemarflowError):
 
 class DatasetError(SemarflowError):
     """A dataset directory is missing or does not follow the expected layout."""
+
+
+class TrainingError(SemarflowError):
+    """Training cannot go on (e.g. the loss became NaN or infinite)."""

@@ -31,7 +31,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from semarflow_core.checkpoint import save_checkpoint
-from semarflow_core.errors import CheckpointError, DatasetError, InputError
+from semarflow_core.errors import CheckpointError, InputError, TrainingError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.model import build_model, one_hot_labels
 from training import distributed as dist_utils
@@ -319,7 +319,7 @@ class Trainer:
                 self.iteration += 1
                 it = self.iteration
                 if not all(math.isfinite(v) for v in logs.values()):
-                    raise InputError(f"non-finite loss at iteration {it}: {logs}")
+                    raise TrainingError(f"non-finite loss at iteration {it}: {logs}")
                 if self.is_main:
                     self._log(logs, it, log_fh, bar)
                 if it % int(r["val_every"]) == 0 or it == self.total_iters:
@@ -457,7 +457,7 @@ class Trainer:
 
 def _check_run_dir(path: Path) -> None:
     if not (path / "config.yaml").is_file():
-        raise DatasetError(f"{path}: not a run directory (config.yaml expected)")
+        raise InputError(f"{path}: not a run directory (config.yaml expected)")
 
 
 def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
