@@ -82,3 +82,40 @@ def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
                                                           "m @64x128 fp32 sem=blank"))
     assert true != shuffled and true != blank
     assert _run(str(bench), "--semantics", "wrong").returncode == 2
+
+
+def _kitti2012_like(root: Path) -> None:
+    """Two pairs in KITTI 2012's layout: grey image_0 frames, colour for one pair only,
+    flow_noc for both and flow_occ for one (as in the real training set's sample)."""
+    import cv2
+    import numpy as np
+
+    from semarflow_core.flow_io import write_kitti_png
+
+    rng = np.random.default_rng(0)
+    for pid, with_occ in (("000001", True), ("000002", False)):
+        tex = cv2.resize(rng.integers(0, 256, (20, 40), dtype=np.uint8), (168, 64))
+        for k, shift in ((10, 0), (11, 2)):
+            (root / "image_0").mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / "image_0" / f"{pid}_{k}.png"), tex[:, shift:shift + 160])
+        flow = np.zeros((64, 160, 2), np.float32)
+        flow[..., 0] = -2.0
+        write_kitti_png(root / "flow_noc" / f"{pid}_10.png", flow)
+        if with_occ:
+            write_kitti_png(root / "flow_occ" / f"{pid}_10.png", flow)
+    (root / "colored_0").mkdir()
+    cv2.imwrite(str(root / "colored_0" / "000001_10.png"), np.zeros((64, 160, 3), np.uint8))
+
+
+def test_kitti_folder_with_grey_frames_and_noc_only_pairs(tmp_path: Path) -> None:
+    _kitti2012_like(tmp_path / "kitti")
+    out = tmp_path / "r.json"
+    proc = _run(str(tmp_path / "kitti"), "--kitti", "--methods", "zero,dis_medium",
+                "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out.read_text())
+    # colored_0 lacks frames, so the grey camera is chosen; both pairs are scored
+    assert report["camera"] == "image_0" and report["pairs"] == 2
+    zero = report["results"]["zero flow"]
+    assert abs(zero["EPE_all"] - 2.0) < 0.01 and zero["Fl_noc"] == 0.0
+    assert report["results"]["OpenCV DIS (medium)"]["EPE_all"] < 1.0  # real motion found
