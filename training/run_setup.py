@@ -43,9 +43,10 @@ def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
 
 
 def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dev = torch.device(name)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(f"run.device is {name!r} but CUDA is not available")
-    return dev
+    """``run.device`` (auto, cpu, cuda, cuda:N) as a torch device; the estimator's rules."""
+    from semarflow_core.estimator import resolve_device as resolve_name
+
+    try:
+        return torch.device(resolve_name(str(name)))
+    except InputError as exc:
+        raise InputError(f"run.device: {exc}") from None
