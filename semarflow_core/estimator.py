@@ -16,13 +16,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from semarflow_core import labels as labels_mod
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
 from semarflow_core.engines import ENGINES, PRECISIONS, resolve_engine, resolve_precision
 from semarflow_core.engines.torch_engine import DTYPES, prepare_for_inference
 from semarflow_core.errors import CheckpointError, InputError
+from semarflow_core.flow_resize import resize_flow
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
 
 __all__ = ["DEFAULT_CHECKPOINT", "ENGINES", "PRECISIONS", "FlowEstimator", "FlowResult",
@@ -197,13 +197,7 @@ class FlowEstimator:
 
     def _to_input_pixels(self, flow: torch.Tensor, shape: tuple[int, int]) -> np.ndarray:
         """B x 2 x h x w network flow -> H x W x 2 float32 numpy in input pixels."""
-        flow = flow.float()
-        h_in, w_in = shape
-        h, w = flow.shape[-2:]
-        if (h_in, w_in) != (h, w):
-            flow = F.interpolate(flow, (h_in, w_in), mode="bilinear", align_corners=True)
-            scale = torch.tensor([w_in / w, h_in / h], device=flow.device).view(1, 2, 1, 1)
-            flow = flow * scale
+        flow = resize_flow(flow.float(), tuple(shape))
         return flow[0].permute(1, 2, 0).contiguous().cpu().numpy()
 
     def _run_torch(self, imgs, labs, backward):
