@@ -174,6 +174,11 @@ def test_supervised_only_run_on_synthetic_pairs_learns(tmp_path):
     assert len(recs) == 8 and all("loss/photo" not in r for r in recs)
     assert recs[-1]["loss/supervised"] < recs[0]["loss/supervised"]
     assert "train/epe" in recs[0]
+    # trained on 64 x 64 crops of 64 x 128 frames: the checkpoint recommends the frame size
+    from semarflow_core.checkpoint import load_checkpoint
+
+    meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt").metadata
+    assert meta["input_size"] == [64, 128]
 
 
 def test_amp_auto_is_bf16_only_on_cpus_with_native_bf16():

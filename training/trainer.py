@@ -394,6 +394,8 @@ class Trainer:
     def _metadata(self) -> dict[str, Any]:
         return {"iteration": self.iteration, "stage": self.stage_of(self.iteration),
                 "config_name": self.cfg["name"], "image_size": list(self.size),
+                # the network size the run validates at: FlowEstimator's default for it
+                "input_size": list(self.size),
                 "validation": self.last_val, "trainer": "semarflow train"}
 
     def _save_model(self, path: Path, extra: dict[str, Any] | None = None) -> None:
