@@ -127,7 +127,7 @@ def test_train_view_with_ground_truth_never_swaps_and_is_reproducible():
         assert a["img1"].shape == (3, 64, 64) and a["flow"].shape == (2, 64, 64)
         # frame 1 is always the dataset's frame 1: its label map is car (13) unless blanked
         assert set(a["sem1"].unique().tolist()) <= {13, 255}
-        assert float(a["flow"][1].mean()) < 0  # v stays negative: never swapped
+        assert float(a["flow"][1].mean()) < 0  # v keeps its sign (a flip negates only u)
         blanks += int(a["sem1"].min()) == 255
     assert 4 <= blanks <= 20
 

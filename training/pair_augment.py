@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
@@ -112,11 +111,6 @@ class FramePhotometrics:
     blur_p: float = 0.25
     jpeg_p: float = 0.3
     gray_p: float = 0.15
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> FramePhotometrics:
-        names = {f for f in cls.__dataclass_fields__}
-        return cls(**{k: v for k, v in d.items() if k in names})
 
 
 def _vignette_map(h: int, w: int, strength: float) -> np.ndarray:

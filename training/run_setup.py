@@ -9,6 +9,7 @@ import torch
 
 from semarflow_core.errors import InputError
 from semarflow_core.model import ModelConfig
+from training.config import section_kwargs
 from training.pair_augment import FramePhotometrics
 from training.train_stream import StreamAugment
 
@@ -39,7 +40,8 @@ def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
         crop=tuple(int(v) for v in data["crop"]) if data["crop"] else None,
         scale=(float(data["scale"][0]), float(data["scale"][1])),
         blank_semantics=float(data["blank_semantics"]),
-        photometric=FramePhotometrics.from_dict(data["photometric"]), flow_gt=flow_gt)
+        photometric=FramePhotometrics(**section_kwargs(data["photometric"], FramePhotometrics)),
+        flow_gt=flow_gt)
 
 
 def resolve_device(name: str) -> torch.device:

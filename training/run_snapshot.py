@@ -26,7 +26,6 @@ from semarflow_core.fileutil import atomic_write
 
 SNAPSHOT = "model_fp16.pt"
 CARRIED = ("config.yaml", "metrics.jsonl", "train.log")
-STATE_VERSION = 1  # training.trainer.STATE_VERSION (checked on resume)
 
 
 def save_snapshot(run_dir: str | Path, dest: str | Path) -> Path:
