@@ -19,18 +19,24 @@ import torch
 
 from semarflow_core import labels as labels_mod
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
-from semarflow_core.engines import ENGINES, PRECISIONS, resolve_engine, resolve_precision
+from semarflow_core.engines import (
+    DEVICES,
+    ENGINES,
+    PRECISIONS,
+    check_device,
+    resolve_engine,
+    resolve_precision,
+)
 from semarflow_core.engines.torch_engine import DTYPES, prepare_for_inference
 from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.flow_resize import resize_flow
+from semarflow_core.labels import LABEL_FORMATS
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
 
-__all__ = ["DEFAULT_CHECKPOINT", "ENGINES", "PRECISIONS", "FlowEstimator", "FlowResult",
-           "prepare_for_inference"]
+__all__ = ["DEFAULT_CHECKPOINT", "DEVICES", "ENGINES", "LABEL_FORMATS", "PRECISIONS",
+           "FlowEstimator", "FlowResult", "prepare_for_inference"]
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_synth.pt"
-DEVICES = ("auto", "cpu", "cuda")
-LABEL_FORMATS = ("trainid", "labelid")
 
 
 @dataclass
@@ -42,9 +48,9 @@ class FlowResult:
 
 
 def resolve_device(device: str) -> str:
-    """'auto' -> 'cuda' when available else 'cpu'; error for an unavailable 'cuda'."""
-    if device not in DEVICES and not str(device).startswith("cuda:"):
-        raise InputError(f"device must be one of {', '.join(DEVICES)}, got {device!r}")
+    """'auto' -> 'cuda' when available else 'cpu'; error for a malformed name
+    (`semarflow_core.engines.check_device`) or an unavailable 'cuda[:N]'."""
+    check_device(device)
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     if device.startswith("cuda") and not torch.cuda.is_available():
@@ -105,7 +111,8 @@ class FlowEstimator:
         if input_size is not None:
             input_size = check_input_size(input_size)
         if label_format not in LABEL_FORMATS:
-            raise InputError(f"label_format must be trainid or labelid, got {label_format!r}")
+            raise InputError(f"label_format must be {' or '.join(LABEL_FORMATS)}, "
+                             f"got {label_format!r}")
         self.label_format = label_format
         if checkpoint is None:
             if not DEFAULT_CHECKPOINT.exists():

@@ -102,6 +102,7 @@ def labelid_to_trainid(label_ids: np.ndarray) -> np.ndarray:
     return LABELID_TO_TRAINID[arr.astype(np.intp, copy=False)]
 
 
+# the label formats a semantic map may come in (every option list imports this one)
 LABEL_FORMATS = ("trainid", "labelid")
 LABEL_MAX = {"trainid": NUM_CLASSES - 1, "labelid": NUM_LABEL_IDS - 1}
 
@@ -120,7 +121,7 @@ def validate_label_map(labels: np.ndarray, label_format: str = "trainid", *,
     """
     if label_format not in LABEL_MAX:
         raise InputError(f"{source}: unknown label format {label_format!r} "
-                         "(expected trainid or labelid)")
+                         f"(expected {' or '.join(LABEL_FORMATS)})")
     arr = np.asarray(labels)
     if single_channel and arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[..., 0]

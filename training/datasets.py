@@ -29,9 +29,7 @@ from torch.utils.data import Dataset
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, SequenceLayout
 from semarflow_core.errors import DatasetError, InputError
-from semarflow_core.labels import IGNORE, validate_label_map
-
-LABEL_FORMATS = ("trainid", "labelid")
+from semarflow_core.labels import IGNORE, LABEL_FORMATS, validate_label_map
 
 
 # ----------------------------------------------------------------------------- reading
@@ -65,7 +63,7 @@ def _require_dir(path: Path, what: str) -> Path:
 
 def _check_label_format(fmt: str) -> str:
     if fmt not in LABEL_FORMATS:
-        raise DatasetError(f"label_format must be one of {LABEL_FORMATS}, got {fmt!r}")
+        raise DatasetError(f"label_format must be {' or '.join(LABEL_FORMATS)}, got {fmt!r}")
     return fmt
 
 

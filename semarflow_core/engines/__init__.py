@@ -13,12 +13,17 @@ fp32 on other CPUs, fp16 on CUDA.
 from __future__ import annotations
 
 import importlib.util
+import re
 
 from semarflow_core.cpu_features import BF16_FLAGS, cpu_flags
 from semarflow_core.errors import InputError
 
 ENGINES = ("auto", "torch", "onnxruntime", "openvino")
 PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+# device names; "cuda:N" (any GPU index) is accepted as well, see `check_device`
+DEVICES = ("auto", "cpu", "cuda")
+DEVICE_HELP = "auto, cpu, cuda or cuda:N"
+_DEVICE_RE = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
 # what each engine runs, by device kind
 SUPPORTED = {
     ("torch", "cpu"): ("fp32", "bf16"),
@@ -26,6 +31,18 @@ SUPPORTED = {
     ("onnxruntime", "cpu"): ("fp32",),
     ("openvino", "cpu"): ("fp32", "bf16"),
 }
+
+
+def check_device(device: str) -> str:
+    """`device` if it names a device (auto, cpu, cuda, cuda:N), else `InputError`.
+
+    The one syntax check of a device name (command line, node parameter, estimator);
+    whether CUDA is present is decided when the device is resolved."""
+    if not isinstance(device, str) or not _DEVICE_RE.match(device):
+        raise InputError(f"device must be {DEVICE_HELP}, got {device!r}")
+    return device
+
+
 def cpu_has_native_bf16() -> bool:
     """True where the CPU computes in bf16 natively (AMX or AVX512-BF16), so bf16 is both
     fast and the hardware's own rounding (`semarflow_core.cpu_features`). Without
