@@ -1,9 +1,9 @@
 """`semarflow`: one command line with subcommands.
 
 Each subcommand lives in its own module under `semarflow_ros.commands` and defines
-`HELP`, `add_arguments(parser)` and `run(args) -> int`. Modules are imported only
-when their subcommand runs, so `semarflow --help` and `semarflow eval` start fast and
-never import ROS or torch unless they need them.
+`add_arguments(parser)` and `run(args) -> int`; its one-line help is in `COMMANDS`.
+Modules are imported only when their subcommand runs, so `semarflow --help` and
+`semarflow eval` start fast and never import ROS or torch unless they need them.
 
 Exit codes: 0 success, 2 bad arguments, unreadable input or unwritable output (one
 line on stderr, never a traceback), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM,

@@ -1,7 +1,11 @@
 import subprocess
 import sys
 
-from semarflow_ros.cli import COMMANDS, main
+import pytest
+
+from semarflow_core.engines import ENGINES, PRECISIONS
+from semarflow_core.labels import LABEL_FORMATS
+from semarflow_ros.cli import COMMANDS, build_command_parser, main
 
 
 def test_help_lists_every_command():
@@ -23,3 +27,52 @@ def test_every_command_has_help():
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, f"semarflow {name} --help failed:\n{proc.stderr}"
         assert "usage: semarflow" in proc.stdout
+
+
+
+MODEL_COMMANDS = ("infer", "replay", "bench", "demo")
+REQUIRED = {"infer": ["a.png", "b.png", "--out", "f.flo"], "replay": ["in", "out"]}
+
+
+def _options(name):
+    """dest -> argparse action of subcommand `name`."""
+    parser, _module = build_command_parser(name)
+    return {a.dest: a for a in parser._actions}
+
+
+def _parse(name, extra):
+    parser, _module = build_command_parser(name)
+    return parser.parse_args([*REQUIRED.get(name, []), *extra])
+
+
+def test_model_commands_share_one_device_and_option_list():
+    """infer, replay, bench and demo take the same --device names (cuda:N too, like the
+    node) and the engine / precision lists of semarflow_core.engines."""
+    for name in MODEL_COMMANDS:
+        assert _parse(name, ["--device", "cuda:1"]).device == "cuda:1", name
+        assert _parse(name, []).device == "auto", name
+        options = _options(name)
+        assert tuple(options["engine"].choices) == ENGINES, name
+        assert tuple(options["precision"].choices) == PRECISIONS, name
+        assert options["checkpoint"].default is None, name
+        for bad in ("gpu", "cuda:x", "cuda:", "CPU"):
+            with pytest.raises(SystemExit) as exc:
+                _parse(name, ["--device", bad])
+            assert exc.value.code == 2, (name, bad)
+
+
+def test_bad_device_is_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--device", "cuda:one"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "device must be auto, cpu, cuda or cuda:N, got 'cuda:one'" in err
+
+
+def test_label_format_options_come_from_labels():
+    for name, dest in (("infer", "label_format"), ("replay", "semantic_format"),
+                       ("bag2dataset", "semantic_format"), ("eval", "semantic_format"),
+                       ("adapt", "semantic_format")):
+        action = _options(name)[dest]
+        assert tuple(action.choices) == LABEL_FORMATS and action.default == "trainid", name

@@ -1,8 +1,14 @@
-"""One module per `semarflow` subcommand (HELP, add_arguments, run), plus shared argument types."""
+"""One module per `semarflow` subcommand (add_arguments, run; the one-line help of each is
+in `semarflow_ros.cli.COMMANDS`), plus the argument types and option groups they share."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from semarflow_core.engines import DEVICE_HELP, ENGINES, PRECISIONS, check_device
+from semarflow_core.errors import InputError
+from semarflow_core.labels import LABEL_FORMATS
 
 
 def size_arg(text: str) -> tuple[int, int]:
@@ -66,10 +72,49 @@ def fraction_arg(text: str) -> float:
     return value
 
 
-
 def positive_float_arg(text: str) -> float:
     """argparse type for a finite number > 0 (a rate or a factor)."""
     value = _number(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
     return value
+
+
+def device_arg(text: str) -> str:
+    """argparse type for a device: auto, cpu, cuda or cuda:N (`engines.check_device`)."""
+    try:
+        return check_device(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_model_arguments(parser: argparse.ArgumentParser, *, size_flag: str | None = "--size",
+                        size_default: tuple[int, int] | None = None,
+                        size_help: str | None = None) -> None:
+    """The model options every command that runs `FlowEstimator` takes, in one place:
+    --checkpoint, --device, --precision, --engine and the network size (`size_flag`,
+    multiples of 64; None leaves it out). Option lists come from `semarflow_core.engines`."""
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="model checkpoint (default: the bundled semarflow_core/weights "
+                             "model)")
+    parser.add_argument("--device", type=device_arg, default="auto", metavar="DEVICE",
+                        help=f"{DEVICE_HELP} (default auto: cuda when available)")
+    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
+                        help="auto (default): bf16 on CPUs with AMX / AVX512-BF16, else fp32; "
+                             "fp16 on CUDA")
+    parser.add_argument("--engine", default="auto", choices=ENGINES,
+                        help="auto (default): openvino on the CPU, torch on CUDA; the graph "
+                             "engines export the model once and cache it")
+    if size_flag is not None:
+        parser.add_argument(size_flag, type=network_size_arg, default=size_default,
+                            metavar="HxW",
+                            help=size_help or "network input size, multiples of 64 (default: "
+                            "the model's recommended size; 256x832 unless its metadata says "
+                            "otherwise)")
+
+
+def add_label_format_argument(parser: argparse.ArgumentParser, flag: str = "--semantic-format",
+                              help: str = "label ids of the semantic maps: Cityscapes "
+                              "trainIds (0-18) or labelIds (0-33); 255 = ignore") -> None:
+    """The label-format option (`semarflow_core.labels.LABEL_FORMATS`), default trainid."""
+    parser.add_argument(flag, choices=LABEL_FORMATS, default="trainid", help=help)

@@ -27,7 +27,8 @@ from typing import Any
 import training
 from semarflow_core.sync import DEFAULT_SYNC_TOLERANCE_S
 
-HELP = "Fine-tune the model on your own bags without labels (validated without ground truth)"
+from . import add_label_format_argument, device_arg
+
 RECIPE = Path(training.__file__).resolve().parent / "configs" / "adapt.yaml"
 RUN_MARKER = "adapt.json"
 
@@ -44,8 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="share of BAGs held out for validation without --val-bag")
     parser.add_argument("--image-topic", default="/camera/image_raw")
     parser.add_argument("--semantic-topic", default="/camera/semantic")
-    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
-                        help="label ids in the semantic topic (Cityscapes trainIds or labelIds)")
+    add_label_format_argument(parser, help="label ids in the semantic topic (Cityscapes "
+                              "trainIds or labelIds)")
     parser.add_argument("--gt-topic", default="/ground_truth/flow",
                         help="ground-truth flow topic of held-out bags, logged beside when present")
     parser.add_argument("--stride", type=int, default=1, metavar="K",
@@ -59,7 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start from this checkpoint (default: the bundled model)")
     parser.add_argument("--config", type=Path, default=RECIPE,
                         help="training recipe (default training/configs/adapt.yaml)")
-    parser.add_argument("--device", default=None, help="auto, cpu, cuda, cuda:N (run.device)")
+    parser.add_argument("--device", type=device_arg, default=None, metavar="DEVICE",
+                        help="auto, cpu, cuda or cuda:N (default: the recipe's run.device)")
     parser.add_argument("--max-iters", type=int, default=None,
                         help="stop after this many iterations (the schedule still follows "
                              "optim.iters; change that with --set optim.iters=N)")

@@ -16,9 +16,13 @@ from pathlib import Path
 
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
-from . import fraction_arg, nonneg_float_arg, positive_seconds_arg, seconds_arg
-
-HELP = "Convert bags into the sequence layout training reads"
+from . import (
+    add_label_format_argument,
+    fraction_arg,
+    nonneg_float_arg,
+    positive_seconds_arg,
+    seconds_arg,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,8 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "e.g. /camera/image_raw/compressed)")
     parser.add_argument("--semantic-topic", default="/camera/semantic",
                         help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage")
-    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
-                        help="ids in the bag's semantic maps (written as trainIds)")
+    add_label_format_argument(parser, help="ids in the bag's semantic maps (written as "
+                              "trainIds)")
     parser.add_argument("--stride", type=int, default=1, metavar="K",
                         help="keep every K-th synchronized frame")
     parser.add_argument("--min-flow-px", type=nonneg_float_arg, default=0.0, metavar="X",

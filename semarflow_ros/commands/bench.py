@@ -16,31 +16,21 @@ import os
 import resource
 import statistics
 import time
-from pathlib import Path
 
-from semarflow_core.engines import ENGINES, PRECISIONS
 from semarflow_core.errors import InputError
 
-from . import network_size_arg
-
-HELP = "Measure inference latency, frames per second and memory"
+from . import add_model_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--size", type=network_size_arg, default=(256, 832), metavar="HxW",
-                        help="network input size (default 256x832)")
+    add_model_arguments(parser, size_default=(256, 832),
+                        size_help="network input size (default 256x832)")
     parser.add_argument("--input-size", type=str, default=None, metavar="HxW",
                         help="camera frame size fed to the estimator (default: --size)")
-    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--precision", default="auto", choices=list(PRECISIONS),
-                        help="auto: bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 "
-                             "on CUDA")
     parser.add_argument("--threads", type=int, default=None,
                         help="engine threads (default: torch's intra-op thread count)")
-    parser.add_argument("--checkpoint", type=Path, default=None)
-    parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"])
-    parser.add_argument("--engine", default="auto", choices=list(ENGINES),
-                        help="auto: openvino on the CPU, torch on CUDA")
+    parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"],
+                        help="model timed without --checkpoint (randomly initialised)")
     parser.add_argument("--backward", action="store_true", help="also compute backward flow")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--iters", type=int, default=20)

@@ -17,9 +17,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from . import network_size_arg
-
-HELP = "Run the demo: replay the bundled sample bag through the bundled model"
+from . import add_model_arguments
 
 DEMO_SEED = 1_500_000  # an evaluation-reserved seed: the bundled model never trained on it
 DEMO_FRAMES = 16
@@ -32,16 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("out"), help="output directory (out/)")
     parser.add_argument("--frames", type=int, default=DEMO_FRAMES,
                         help=f"frames of the sample bag (default {DEMO_FRAMES})")
-    parser.add_argument("--checkpoint", help="model checkpoint (default: the bundled model)")
-    parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    parser.add_argument("--precision", default="auto",
-                        help="auto (bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on "
-                             "CUDA), fp32, bf16 or fp16 (CUDA)")
-    parser.add_argument("--engine", default="auto",
-                        help="auto (openvino on the CPU, torch on CUDA), torch, openvino or "
-                             "onnxruntime")
-    parser.add_argument("--input-size", type=network_size_arg, metavar="HxW",
-                        help="network input size (default: the checkpoint's)")
+    add_model_arguments(parser, size_flag="--input-size")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 

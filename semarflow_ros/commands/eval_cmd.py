@@ -20,7 +20,7 @@ from typing import Any
 
 from semarflow_core.errors import InputError
 
-HELP = "Evaluate predicted flow against KITTI-format ground truth"
+from . import add_label_format_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noc", type=Path, help="non-occluded ground truth (flow_noc)")
     parser.add_argument("--obj-map", type=Path, help="moving-object maps (obj_map, > 0 = fg)")
     parser.add_argument("--semantic", type=Path, help="trainId PNGs of frame 1 (per-class table)")
-    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
-                        help="ids in the --semantic maps (Cityscapes trainIds or labelIds)")
+    add_label_format_argument(parser, help="ids in the --semantic maps (Cityscapes trainIds "
+                              "or labelIds)")
     parser.add_argument("--pooled", action="store_true",
                         help="sum errors over all pixels of the set (devkit) instead of per image")
     parser.add_argument("--json", action="store_true", help="print one JSON object")

@@ -15,8 +15,6 @@ from semarflow_core.errors import InputError
 
 from . import network_size_arg
 
-HELP = "Export a checkpoint to an ONNX model"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", type=Path, help="output .onnx file")

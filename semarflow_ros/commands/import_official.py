@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "Convert a released SemARFlow checkpoint"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("ckpt", type=Path, help="released checkpoint (model_ckpt.pth.tar)")

@@ -17,26 +17,7 @@ import numpy as np
 
 from semarflow_core.errors import InputError
 
-from . import network_size_arg
-
-HELP = "Estimate flow for one image pair (+ semantic maps) and write it"
-
-
-
-def add_model_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", type=Path, default=None,
-                        help="checkpoint (default: the bundled semarflow_core/weights model)")
-    parser.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    parser.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16", "fp16"],
-                        help="auto (default): bf16 on CPUs with AMX / AVX512-BF16, else fp32; "
-                             "fp16 on CUDA")
-    parser.add_argument("--size", type=network_size_arg, default=None, metavar="HxW",
-                        help="network input size, multiples of 64 (default: the model's "
-                             "recommended size; 256x832 unless its metadata says otherwise)")
-    parser.add_argument("--engine", default="auto",
-                        choices=["auto", "torch", "openvino", "onnxruntime"],
-                        help="auto (default): openvino on the CPU, torch on CUDA; the graph "
-                             "engines export the model once and cache it")
+from . import add_label_format_argument, add_model_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--color", type=Path, metavar="PNG", help="also write a colour image")
     parser.add_argument("--backward", type=Path, metavar="FLOW",
                         help="also write the backward flow IMG2 -> IMG1")
-    parser.add_argument("--label-format", default="trainid", choices=["trainid", "labelid"])
+    add_label_format_argument(parser, "--label-format",
+                              help="ids in SEM1 / SEM2: Cityscapes trainIds (0-18) or "
+                                   "labelIds (0-33); 255 = ignore")
     add_model_arguments(parser)
 
 

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "Run the ROS 2 flow node (same as `ros2 run semarflow_ros flow_node`)"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`--ros-args` and everything after it go to ROS unchanged."""

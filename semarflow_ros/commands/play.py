@@ -14,8 +14,6 @@ from pathlib import Path
 
 from . import positive_float_arg, seconds_arg
 
-HELP = "Publish a bag's messages to live ROS 2 topics with recorded timing"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("in_bag", type=Path, help="rosbag2 bag (MCAP or sqlite3)")

@@ -19,10 +19,7 @@ from pathlib import Path
 
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
-from . import positive_seconds_arg, seconds_arg, size_arg
-
-HELP = "Run the model over an MCAP/rosbag2 bag and write the results to a bag"
-
+from . import add_label_format_argument, add_model_arguments, positive_seconds_arg, seconds_arg
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,18 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gt-topic", default=None,
                         help="ground-truth flow topic for EPE / Fl (default /ground_truth/flow, "
                              "used when present; a topic given here must be in the bag)")
-    parser.add_argument("--semantic-format", choices=("trainid", "labelid"), default="trainid",
-                        help="label ids in the semantic topic (Cityscapes trainIds or labelIds)")
-    parser.add_argument("--checkpoint", type=Path, default=None,
-                        help="model checkpoint (default: the bundled model)")
-    parser.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
-    parser.add_argument("--precision", default="auto", choices=("auto", "fp32", "fp16", "bf16"),
-                        help="auto: bf16 on CPUs with AMX / AVX512-BF16, else fp32; fp16 on CUDA")
-    parser.add_argument("--engine", default="auto",
-                        choices=("auto", "torch", "openvino", "onnxruntime"),
-                        help="auto: openvino on the CPU, torch on CUDA")
-    parser.add_argument("--input-size", type=size_arg, default=None, metavar="HxW",
-                        help="network input size, multiples of 64 (default: the estimator's)")
+    add_label_format_argument(parser, help="label ids in the semantic topic (Cityscapes "
+                              "trainIds or labelIds)")
+    add_model_arguments(parser, size_flag="--input-size")
     parser.add_argument("--copy-input", action="store_true",
                         help="copy every input topic into the output bag")
     parser.add_argument("--occlusion", action="store_true",

@@ -21,9 +21,6 @@ from pathlib import Path
 
 from . import size_arg
 
-HELP = "Render procedural driving scenes with exact ground-truth flow"
-
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out_dir", nargs="?", type=Path, metavar="OUT_DIR",

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "Train a SemARFlow model (unsupervised) from a YAML config"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", nargs="?", help="YAML config (see training/configs/)")
