@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         est.estimate(img1, img2, lab1, lab2, backward=args.backward)
 
     if device.startswith("cuda"):
-        torch.cuda.reset_peak_memory_stats()
+        torch.cuda.reset_peak_memory_stats(device)
     t0 = time.perf_counter()
     step()  # first call: oneDNN primitive creation, lazy engine set-up
     first_call_s = time.perf_counter() - t0
@@ -95,11 +95,11 @@ def run(args: argparse.Namespace) -> int:
     times = []
     for _ in range(args.iters):
         if device.startswith("cuda"):
-            torch.cuda.synchronize()
+            torch.cuda.synchronize(device)
         t0 = time.perf_counter()
         step()
         if device.startswith("cuda"):
-            torch.cuda.synchronize()
+            torch.cuda.synchronize(device)
         times.append((time.perf_counter() - t0) * 1e3)
     med = statistics.median(times)
     p90 = float(np.percentile(times, 90))
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
     if device.startswith("cuda"):
-        result["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated() / 2**20, 1)
+        result["peak_cuda_mb"] = round(torch.cuda.max_memory_allocated(device) / 2**20, 1)
     if args.json:
         print(json.dumps(result))
     else:
