@@ -13,3 +13,9 @@ from semarflow_core.errors import SemarflowError
 
 class BagError(SemarflowError):
     """A bag cannot be read or written, or does not hold what the command needs."""
+
+
+def one_line(exc: BaseException) -> str:
+    """`exc` as one line of at most 300 characters (for BagError messages)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 300 else text[:297] + "..."

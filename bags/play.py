@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from bags.errors import BagError
-from bags.io import BagReader
+from bags.reader import BagReader
 
 
 @dataclass

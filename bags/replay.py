@@ -31,9 +31,11 @@ import numpy as np
 
 from bags import topics as bag_topics
 from bags.errors import BagError
-from bags.io import BagReader, BagWriter, header_stamp_ns
+from bags.reader import BagReader
+from bags.typesys import header_stamp_ns
+from bags.writer import BagWriter, check_bag_output
 from semarflow_core.errors import InputError
-from semarflow_core.fileutil import check_outputs, check_replaceable, exclusive_output
+from semarflow_core.fileutil import exclusive_output
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEFAULT_IMAGE_TOPIC = "/camera/image_raw"
@@ -148,33 +150,6 @@ class _Frame:
     frame_id: str
     rgb: np.ndarray
     labels: np.ndarray | None
-
-
-def is_semarflow_bag(path: Path) -> bool:
-    """Is `path` a rosbag2 directory written by this project (replay, synth --bag)?
-
-    Only such a bag is replaced by `--force`: its metadata.yaml carries our custom data
-    (`semarflow.*` keys, or a `generator` of the synthetic scenes)."""
-    import yaml
-
-    if not path.is_dir() or path.is_symlink():
-        return False
-    try:
-        meta = yaml.safe_load((path / "metadata.yaml").read_text())
-        custom = meta["rosbag2_bagfile_information"].get("custom_data") or {}
-    except (OSError, yaml.YAMLError, TypeError, KeyError, AttributeError):
-        return False
-    if not isinstance(custom, dict):
-        return False
-    return any(str(k).startswith("semarflow.") for k in custom) or str(
-        custom.get("generator", "")).startswith("semarflow-")
-
-
-def check_bag_output(inputs: list[Path], out_bag: Path, overwrite: bool) -> None:
-    """Refuse an output bag that would destroy an input or a folder that is not ours."""
-    check_outputs(inputs, [out_bag], kind="dir", error=BagError)
-    check_replaceable(out_bag, overwrite, is_semarflow_bag, "a bag written by semarflow",
-                      error=BagError)
 
 
 def _check_seconds(**values: float | None) -> None:

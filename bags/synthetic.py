@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bags.io import BagWriter
+from bags.writer import BagWriter
 
 T0_NS = 1_700_000_000_000_000_000
 

@@ -42,8 +42,9 @@ import numpy as np
 
 from bags import topics as bag_topics
 from bags.errors import BagError
-from bags.io import BagReader, header_stamp_ns
+from bags.reader import BagReader
 from bags.segments import SequenceSplitter
+from bags.typesys import header_stamp_ns
 from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write, check_outputs

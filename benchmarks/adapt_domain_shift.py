@@ -81,10 +81,10 @@ def domain_of(args: argparse.Namespace) -> CaptureDomain:
 
 # ------------------------------------------------------------------------------ data
 def _bag_job(path: str, seed: int, length: int, size: tuple[int, int], domain: dict) -> str:
-    from semarflow_ros.commands.synth import write_sequence_bag
+    from semarflow_ros.synth_bag import write_synth_bag
 
-    write_sequence_bag(Path(path), seed, length, size, False, False, None,
-                       domain=CaptureDomain.from_dict(domain))
+    write_synth_bag(Path(path), seed, length, size, False, False, None,
+                    domain=CaptureDomain.from_dict(domain))
     return path
 
 

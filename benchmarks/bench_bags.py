@@ -55,10 +55,11 @@ def main() -> None:
 
     import torch
 
-    from bags.io import BagReader, header_stamp_ns
+    from bags.reader import BagReader
     from bags.replay import replay_bag
     from bags.synthetic import write_translation_bag
     from bags.to_dataset import ConvertOptions, convert_bags
+    from bags.typesys import header_stamp_ns
     from semarflow_core import image_msg
 
     torch.set_num_threads(args.threads)

@@ -9,7 +9,8 @@ drop the message instead of crashing.
 
 Outgoing messages are described by plain field dicts
 (`height, width, encoding, is_bigendian, step, data: bytes`) that a caller copies into
-whatever Image type it publishes or writes.
+whatever Image type it publishes (the node) or writes (`bags.writer`): `to_fields` for
+any array, `rgb_to_fields` / `mono8_to_fields` / `flow_to_fields` for the node's outputs.
 """
 
 from __future__ import annotations
@@ -145,7 +146,11 @@ def image_to_flow(msg: Any) -> np.ndarray:
 
 
 def _fields(arr: np.ndarray, encoding: str) -> dict[str, Any]:
+    """The one field writer: rows of `arr` in native byte order (a non-native array is
+    converted), `is_bigendian` saying which that is."""
     arr = np.ascontiguousarray(arr)
+    if arr.dtype.byteorder not in ("=", "|") and (arr.dtype.byteorder == ">") != _NATIVE_BIG:
+        arr = arr.astype(arr.dtype.newbyteorder("="))
     height, width = arr.shape[:2]
     if height == 0 or width == 0:
         raise InputError(f"cannot encode a zero-sized {encoding} image ({height}x{width}, HxW)")
@@ -183,3 +188,29 @@ def flow_to_fields(flow: np.ndarray) -> dict[str, Any]:
     if flow.ndim != 3 or flow.shape[2] != 2:
         raise InputError(f"flow must be H x W x 2, got {flow.shape}")
     return _fields(flow.astype(np.float32, copy=False), FLOW_ENCODING)
+
+
+def to_fields(array: np.ndarray, encoding: str | None = None) -> dict[str, Any]:
+    """Image fields of any array: rgb8 (H x W x 3 uint8), mono8 (H x W uint8) and 32FC2
+    (H x W x 2 float32) checked as above; other encodings (bgr8, mono16, 32FC1, ...) byte
+    for byte. Without `encoding` it follows from the array's shape and dtype."""
+    arr = np.asarray(array)
+    if encoding is None:
+        if arr.dtype == np.uint8 and arr.ndim == 3 and arr.shape[2] == 3:
+            encoding = "rgb8"
+        elif arr.dtype == np.uint8 and arr.ndim == 2:
+            encoding = "mono8"
+        elif arr.dtype == np.float32 and arr.ndim == 3 and arr.shape[2] == 2:
+            encoding = FLOW_ENCODING
+        else:
+            raise InputError(f"cannot infer an image encoding for an array of shape "
+                             f"{arr.shape} and dtype {arr.dtype}; pass encoding=")
+    if encoding == "rgb8":
+        return rgb_to_fields(arr)
+    if encoding == "mono8":
+        return mono8_to_fields(arr)
+    if encoding == FLOW_ENCODING:
+        return flow_to_fields(arr)
+    if arr.ndim not in (2, 3):
+        raise InputError(f"image array must be H x W or H x W x C, got shape {arr.shape}")
+    return _fields(arr, encoding)

@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bags.io import BagReader, header_stamp_ns
+from bags.reader import BagReader
 from bags.to_dataset import ConvertOptions, convert_bags, sequence_names, split_sequences
+from bags.typesys import header_stamp_ns
 from semarflow_core.dataset_layout import SequenceLayout
 from semarflow_core.errors import InputError
 from training.nogt_validation import gt_flow_path

@@ -99,7 +99,7 @@ def test_bad_domain_values_are_refused():
 def test_synth_bag_records_the_domain(tmp_path, capsys):
     import json
 
-    from bags.io import BagReader
+    from bags.reader import BagReader
 
     bag = tmp_path / "dusk"
     assert main(["synth", "--bag", str(bag), "--length", "2", "--seed", "4", "--size", "48x96",

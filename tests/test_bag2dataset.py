@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bags.errors import BagError
-from bags.io import BagWriter
+from bags.writer import BagWriter
 from bags.synthetic import T0_NS, translation_frames, write_translation_bag
 from bags.to_dataset import MARKER, ConvertOptions, convert_bags, split_sequences
 from semarflow_core.dataset_layout import SequenceLayout

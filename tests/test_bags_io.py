@@ -1,5 +1,5 @@
-"""bags.io: round trips on small MCAP and sqlite3 bags, atomic writing, error lines,
-and interoperability with the independent `mcap` + `mcap_ros2` reader."""
+"""bags.reader + bags.writer: round trips on small MCAP and sqlite3 bags, atomic writing,
+error lines, and interoperability with the independent `mcap` + `mcap_ros2` reader."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from bags.errors import BagError
-from bags.io import IMAGE_TYPE, BagReader, BagWriter, header_stamp_ns, jazzy_typestore
+from bags.reader import BagReader
+from bags.typesys import IMAGE_TYPE, header_stamp_ns, jazzy_typestore
+from bags.writer import BagWriter
 from semarflow_core.errors import SemarflowError
 
 T0 = 1_700_000_000_000_000_000

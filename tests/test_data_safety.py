@@ -313,7 +313,7 @@ def test_bag2dataset_that_fails_on_arguments_leaves_nothing(tmp_path, capsys):
         assert not ds.exists(), bad
     # a run that created the folder but finished no sequence does not block a corrected one
     bad_sem = tmp_path / "badsem"
-    from bags.io import BagWriter
+    from bags.writer import BagWriter
 
     with BagWriter(bad_sem) as w:
         for t in range(3):

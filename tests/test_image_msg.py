@@ -16,6 +16,7 @@ from semarflow_core.image_msg import (
     image_to_rgb,
     mono8_to_fields,
     rgb_to_fields,
+    to_fields,
     validate_labels,
 )
 
@@ -198,3 +199,21 @@ def test_wrong_kind_of_image_for_each_role():
     with pytest.raises(InputError, match="dtype"):
         image_to_rgb(SimpleNamespace(height=1, width=1, encoding="rgb8", is_bigendian=0,
                                      step=3, data=np.zeros(3, np.int32)))
+
+
+def test_to_fields_infers_the_encoding_and_writes_other_encodings_byte_for_byte():
+    flow = RNG.normal(size=(3, 4, 2)).astype(np.float32)
+    assert to_fields(RGB) == rgb_to_fields(RGB)
+    assert to_fields(RGB[..., 0]) == mono8_to_fields(RGB[..., 0])
+    assert to_fields(flow) == flow_to_fields(flow)
+    big = np.arange(12, dtype=">u2").reshape(3, 4)  # a big-endian array: written native
+    f = to_fields(big, "mono16")
+    assert (f["encoding"], f["step"], f["is_bigendian"]) == ("mono16", 8, False)
+    np.testing.assert_array_equal(image_to_labels(SimpleNamespace(**f)), big)
+    bgr = to_fields(RGB[:, :, ::-1], "bgr8")
+    np.testing.assert_array_equal(image_to_rgb(SimpleNamespace(**bgr)), RGB)
+    with pytest.raises(InputError, match="cannot infer"):
+        to_fields(np.zeros((2, 2, 5), np.int64))
+    with pytest.raises(InputError, match="H x W or H x W x C"):
+        to_fields(np.zeros((2, 2, 2, 2), np.uint8), "32FC4")
+

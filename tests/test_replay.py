@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 
 from bags.errors import BagError
-from bags.io import BagReader, BagWriter, header_stamp_ns
+from bags.reader import BagReader
 from bags.replay import METRICS_FILE, replay_bag
 from bags.synthetic import T0_NS, translation_frames, write_translation_bag
+from bags.typesys import header_stamp_ns
+from bags.writer import BagWriter
 from semarflow_core.errors import InputError
 from semarflow_ros.cli import main
 

@@ -132,7 +132,7 @@ def test_sequences_layout(tmp_path):
 
 
 def test_bag_output(tmp_path):
-    from bags.io import BagReader
+    from bags.reader import BagReader
 
     bag = tmp_path / "sample"
     assert main(["synth", "--bag", str(bag), "--length", "3", "--seed", "2", "--size", SIZE,

@@ -106,7 +106,7 @@ def _claim_run_dir(run: Path, marker: dict[str, Any]) -> None:
 def _check_inputs(args: argparse.Namespace, ckpt: Path, opts: Any) -> None:
     """Every bag opens and has the topics, and RUN neither is, holds nor lies in an input
     — before RUN is created (a typo in a bag or topic name leaves nothing behind)."""
-    from bags.io import BagReader
+    from bags.reader import BagReader
     from bags.to_dataset import require_topics
     from semarflow_core.fileutil import check_outputs
 

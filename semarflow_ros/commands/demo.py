@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def ensure_sample_bag(path: Path, frames: int, progress: bool) -> Path:
     """Render the sample bag into `path` unless a matching one is there already."""
-    from semarflow_ros.commands.synth import write_sequence_bag
+    from semarflow_ros.synth_bag import write_synth_bag
 
     stamp_file = path.parent / f".{path.name}.json"
     wanted = {"seed": DEMO_SEED, "frames": frames, "size": list(DEMO_SIZE)}
@@ -48,8 +48,8 @@ def ensure_sample_bag(path: Path, frames: int, progress: bool) -> Path:
             pass
     print(f"rendering the sample bag ({frames} frames at {DEMO_SIZE[1]}x{DEMO_SIZE[0]}) "
           f"-> {path}", flush=True)
-    write_sequence_bag(path, DEMO_SEED, frames, DEMO_SIZE, noise=True, force=True,
-                       progress=None)
+    write_synth_bag(path, DEMO_SEED, frames, DEMO_SIZE, noise=True, force=True,
+                    progress=None)
     stamp_file.write_text(json.dumps(wanted))
     return path
 

@@ -56,8 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bags.io import BagReader
-    from bags.replay import check_bag_output
+    from bags.reader import BagReader
+    from bags.writer import check_bag_output
 
     BagReader(args.in_bag)  # a missing path or a directory that is no bag fails fast
     check_bag_output([args.in_bag], args.out_bag, args.force)  # before the model loads

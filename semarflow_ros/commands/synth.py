@@ -101,52 +101,6 @@ def _progress(enabled: bool, what: str):
     return report
 
 
-def write_sequence_bag(path: Path, seed: int, length: int, size: tuple[int, int], noise: bool,
-                       force: bool, progress, domain=None) -> dict[str, int]:
-    """Render a `length`-frame drive from `seed` into a rosbag2 MCAP bag at `path`.
-
-    Topics: /camera/image_raw (rgb8), /camera/semantic (mono8 trainIds),
-    /camera/camera_info and /ground_truth/flow (32FC2, previous -> current; NaN where
-    undefined). Used by `semarflow synth --bag` and by `semarflow demo`.
-    `domain` (training.synth.CaptureDomain) changes camera and light; it is recorded in
-    the bag's metadata when not the default. Returns the message count per topic.
-    """
-    import json
-
-    import numpy as np
-
-    from bags.io import BagWriter
-    from bags.replay import check_bag_output
-    from semarflow_core.fileutil import exclusive_output
-    from training.synth import GENERATOR_VERSION, Intrinsics, render_sequence
-
-    check_bag_output([], path, force)  # --force replaces only a bag written by semarflow
-
-    h, w = size
-    custom = domain is not None and not domain.is_default
-    k = domain.intrinsics(h, w) if custom else Intrinsics.kitti_like(h, w)
-    frame_id = "camera"
-    with exclusive_output(path), BagWriter(path, "mcap", overwrite=force) as bag:
-        bag.set_metadata("generator", GENERATOR_VERSION)
-        bag.set_metadata("seed", str(seed))
-        if custom:
-            bag.set_metadata("capture_domain", json.dumps(domain.to_dict(), sort_keys=True))
-        for item in render_sequence(seed, length, size, noise=noise, with_flow=True,
-                                    domain=domain if custom else None):
-            stamp = item["stamp_ns"]
-            bag.write_image("/camera/image_raw", stamp, frame_id, item["image"], "rgb8")
-            bag.write_camera_info("/camera/camera_info", stamp, frame_id, k.matrix(), w, h)
-            bag.write_image("/camera/semantic", stamp, frame_id, item["semantic"], "mono8")
-            if "flow" in item:
-                flow = np.where(item["valid_occ"][..., None], item["flow"], np.nan)
-                bag.write_image("/ground_truth/flow", stamp, frame_id,
-                                flow.astype(np.float32), "32FC2")
-            if progress:
-                progress(item["index"] + 1, length)
-        counts = dict(bag.counts)
-    return counts
-
-
 def run(args: argparse.Namespace) -> int:
     from semarflow_core.errors import InputError
     from training.synth import (
@@ -191,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_outputs([], [args.out_dir, args.bag], kind="dir")
     if args.bag is not None:  # before OUT_DIR is written: refuse a bag that is not ours
-        from bags.replay import check_bag_output
+        from bags.writer import check_bag_output
 
         check_bag_output([], args.bag, args.force)
 
@@ -223,7 +177,9 @@ def run(args: argparse.Namespace) -> int:
                                 progress=_progress(show, "pairs"), jobs=args.jobs)
             print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
     if args.bag is not None:
-        counts = write_sequence_bag(args.bag, seed, length, size, args.noise == "on", args.force,
-                            _progress(show, "frames"), domain=domain)
+        from semarflow_ros.synth_bag import write_synth_bag
+
+        counts = write_synth_bag(args.bag, seed, length, size, args.noise == "on", args.force,
+                                 _progress(show, "frames"), domain=domain)
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
     return 0
