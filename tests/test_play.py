@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from bags.errors import BagError
-from bags.play import message_class, play_bag
 from bags.synthetic import T0_NS, translation_frames, write_translation_bag
 from semarflow_ros.cli import main
+from semarflow_ros.play import message_class, play_bag
 
 SUBSCRIBER = textwrap.dedent(
     """

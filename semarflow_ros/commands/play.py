@@ -32,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bags.play import play_bag
     from semarflow_ros.dds_profile import use_default_profile
+    from semarflow_ros.play import play_bag
 
     use_default_profile()  # before rclpy creates a participant (docs/node.md)
     summary = play_bag(

@@ -3,8 +3,9 @@
 The serialized (CDR) bytes stored in the bag are published as they are (rclpy's
 `publish(bytes)`), so any message type whose Python package is installed plays, without
 decoding and re-encoding images. Message i goes out at
-`t_start + delay + (log_time_i - log_time_0) / rate` on the monotonic clock. `rclpy` is
-imported only here, when playback starts.
+`t_start + delay + (log_time_i - log_time_0) / rate` on the monotonic clock. An rclpy
+node, so it lives in `semarflow_ros` (bags are read with `bags.reader`); `rclpy` is
+imported only when playback starts (`semarflow play`).
 """
 
 from __future__ import annotations
