@@ -1,10 +1,12 @@
 """Offline replay: run the flow model over a recorded bag and write its outputs to a bag.
 
-The same code as the live node: `semarflow_core.sync.StampSynchronizer` pairs images with
-semantic maps by header stamp, `semarflow_core.estimator.FlowEstimator` estimates the flow
-from the previous synchronized frame to the current one, and `semarflow_core.boundaries`
-derives motion boundaries (and occlusion from forward-backward consistency). Outputs are
-stamped with the current frame's header and written at the current image's bag time:
+The same code as the live node: `bags.frames.SyncedFrames` decodes and synchronizes the
+frames with `semarflow_core.pipeline` (labelIds become trainIds on decoding), and the
+pipeline's `PairGate` and `process_pair` pair each frame with the previous one, run the
+`FlowEstimator` and derive colour, motion boundaries and occlusion (forward-backward
+consistency). The model runs on the calling thread; the derived outputs and every write
+on one output thread. Outputs are stamped with the current frame's header and written at
+the current image's bag time:
 
     /semarflow/flow (32FC2)  /semarflow/flow_color (rgb8)
     /semarflow/motion_boundary (mono8 0/255)  /semarflow/occlusion (mono8, on request)
@@ -31,17 +33,22 @@ import numpy as np
 
 from bags import topics as bag_topics
 from bags.errors import BagError
+from bags.frames import SyncedFrames
 from bags.reader import BagReader
-from bags.typesys import header_stamp_ns
 from bags.writer import BagWriter, check_bag_output
+from semarflow_core import image_msg
+from semarflow_core.boundaries import BoundarySettings
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import exclusive_output
+from semarflow_core.pipeline import OutputOptions, PairGate, PairOutputs, process_pair
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 DEFAULT_IMAGE_TOPIC = "/camera/image_raw"
 DEFAULT_SEMANTIC_TOPIC = "/camera/semantic"
 DEFAULT_GT_TOPIC = "/ground_truth/flow"
 OUTPUT_NS = "/semarflow"
+OUTPUT_TOPICS = {name: f"{OUTPUT_NS}/{name}"  # the node's output names
+                 for name in ("flow", "flow_color", "motion_boundary", "occlusion")}
 METRICS_FILE = "semarflow_metrics.json"
 
 
@@ -143,15 +150,6 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-@dataclass
-class _Frame:
-    stamp_ns: int
-    log_time_ns: int
-    frame_id: str
-    rgb: np.ndarray
-    labels: np.ndarray | None
-
-
 def _check_seconds(**values: float | None) -> None:
     for name, value in values.items():
         if value is not None and not (math.isfinite(value) and value >= 0):
@@ -162,6 +160,98 @@ def _check_seconds(**values: float | None) -> None:
 def _gt_valid(gt: np.ndarray) -> np.ndarray:
     """Valid ground truth: both components finite (invalid pixels are NaN)."""
     return np.isfinite(gt[..., 0]) & np.isfinite(gt[..., 1])
+
+
+class _GroundTruth:
+    """Scores predictions against ground-truth flow with the same stamp; either may come
+    first (at most 16 of each wait). Runs on the output thread."""
+
+    def __init__(self, summary: ReplaySummary, skipped: Counter[str]) -> None:
+        self.summary = summary
+        self.skipped = skipped  # counted on the output thread, merged at the end
+        self.evals: list[dict[str, Any]] = []
+        self._gt: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._pred: OrderedDict[int, tuple[np.ndarray, np.ndarray | None]] = OrderedDict()
+
+    def add_gt(self, stamp: int, gt: np.ndarray) -> None:
+        if stamp in self._pred:
+            self._evaluate(stamp, *self._pred.pop(stamp), gt)
+            return
+        self._gt[stamp] = gt
+        while len(self._gt) > 16:
+            self._gt.popitem(last=False)
+
+    def add_prediction(self, stamp: int, flow: np.ndarray, labels: np.ndarray | None) -> None:
+        if stamp in self._gt:
+            self._evaluate(stamp, flow, labels, self._gt.pop(stamp))
+            return
+        self._pred[stamp] = (flow, labels)
+        while len(self._pred) > 16:
+            self._pred.popitem(last=False)
+            self.skipped["no ground truth for pair"] += 1
+
+    @property
+    def unmatched(self) -> int:
+        """Predictions still waiting for their ground truth."""
+        return len(self._pred)
+
+    def _evaluate(self, stamp: int, pred: np.ndarray, sem1: np.ndarray | None,
+                  gt: np.ndarray) -> None:
+        from semarflow_core import metrics
+
+        if gt.shape != pred.shape:
+            self.skipped["ground truth of wrong size"] += 1
+            return
+        valid = _gt_valid(gt)
+        if not valid.any():
+            self.skipped["ground truth without valid pixels"] += 1
+            return
+        gt_clean = np.where(valid[..., None], gt, np.float32(0.0))
+        try:
+            res = metrics.evaluate_pair(pred, gt_clean, valid, semantic=sem1)
+        except InputError:  # a non-finite prediction: not scored as if it were zero
+            self.skipped["non-finite flow (not evaluated)"] += 1
+            return
+        self.evals.append(res)
+        self.summary.per_pair_metrics.append(
+            {"stamp_ns": stamp, "EPE_all": res["EPE_all"], "Fl_all": res["Fl_all"]})
+        for r in self.summary.results:
+            if r.stamp_ns == stamp:
+                r.metrics = _plain(res)
+                r.gt_flow, r.gt_valid = gt_clean, valid
+
+
+class _PairWriter:
+    """Writes one pair's outputs under /semarflow/ at the current image's bag time, keeps
+    the first `keep_results` for previews and hands the flow to the ground truth; runs on
+    the output thread, where the boundaries, colour and occlusion are derived."""
+
+    def __init__(self, writer: BagWriter, summary: ReplaySummary, gt: _GroundTruth | None,
+                 keep_results: int, on_pair: Callable[[PairResult], None] | None) -> None:
+        self.writer, self.summary, self.gt = writer, summary, gt
+        self.keep_results, self.on_pair = keep_results, on_pair
+
+    def __call__(self, out: PairOutputs) -> None:
+        t0 = time.perf_counter()
+        p, cur = out.pair.prev, out.pair.cur
+        flow, bnd, color, occ = out.forward, out.motion_boundary, out.flow_color, out.occlusion
+        w, stamp, fid, lt = self.writer, cur.stamp_ns, cur.header.frame_id, cur.header.log_time_ns
+        w.write_image(OUTPUT_TOPICS["flow"], stamp, fid, flow, "32FC2", lt)
+        w.write_image(OUTPUT_TOPICS["flow_color"], stamp, fid, color, "rgb8", lt)
+        w.write_image(OUTPUT_TOPICS["motion_boundary"], stamp, fid,
+                      bnd.astype(np.uint8) * np.uint8(255), "mono8", lt)
+        if occ is not None:
+            w.write_image(OUTPUT_TOPICS["occlusion"], stamp, fid,
+                          occ.astype(np.uint8) * np.uint8(255), "mono8", lt)
+        self.summary.pairs_processed += 1
+        result = PairResult(stamp, p.stamp_ns, p.rgb, cur.rgb, p.labels, flow, color, bnd, occ)
+        if len(self.summary.results) < self.keep_results:
+            self.summary.results.append(result)
+        if self.gt is not None:
+            self.gt.add_prediction(stamp, flow, p.labels)
+        if self.on_pair is not None:
+            self.on_pair(result)
+        self.summary.post_s += time.perf_counter() - t0
 
 
 def replay_bag(
@@ -186,7 +276,7 @@ def replay_bag(
     sync_tolerance_s: float = DEFAULT_SYNC_TOLERANCE_S,
     sync_queue_size: int = 30,
     max_frame_gap_s: float = DEFAULT_MAX_FRAME_GAP_S,
-    boundary_kwargs: dict[str, Any] | None = None,
+    boundary: BoundarySettings | None = None,
     overwrite: bool = False,
     progress: bool = True,
     keep_results: int = 0,
@@ -194,16 +284,12 @@ def replay_bag(
 ) -> ReplaySummary:
     """Replay `in_bag` through the flow model and write the outputs to `out_bag`.
 
-    Either pass a ready `estimator` (a `FlowEstimator`) or the arguments to build one.
-    `start_s` / `end_s` are offsets in seconds from the start of the bag. The first
-    `keep_results` pairs are returned in `summary.results` (for previews); `on_pair` is
-    called with every pair. Raises `BagError` for unusable input; no output bag is left
-    behind on failure.
+    Either pass a ready `estimator` (a `FlowEstimator` taking trainIds) or the arguments
+    to build one. `start_s` / `end_s` are offsets in seconds from the start of the bag.
+    The first `keep_results` pairs are returned in `summary.results` (for previews);
+    `on_pair` is called with every pair. Raises `BagError` for unusable input; no output
+    bag is left behind on failure.
     """
-    from semarflow_core import boundaries, compressed_image, flow_viz, image_msg, metrics
-    from semarflow_core.labels import labelid_to_trainid
-    from semarflow_core.sync import StampSynchronizer, pair_break
-
     in_bag, out_bag = Path(in_bag), Path(out_bag)
     check_bag_output([in_bag], out_bag, overwrite)
     _check_seconds(start_s=start_s, end_s=end_s, sync_tolerance_s=sync_tolerance_s,
@@ -212,231 +298,106 @@ def replay_bag(
         raise BagError(f"--max-frame-gap must be > 0 seconds, got {max_frame_gap_s}")
     summary = ReplaySummary(str(in_bag), str(out_bag))
     skipped: Counter[str] = Counter()
-    boundary_kwargs = dict(boundary_kwargs or {})
+    post_skipped: Counter[str] = Counter()  # counted on the output thread
+    options = OutputOptions(boundary or BoundarySettings(), occlusion)
 
     with BagReader(in_bag) as reader:
-        bag_topics.require_camera_topic(reader, image_topic)
-        has_gt = bag_topics.require_gt_topic(reader, gt_topic or DEFAULT_GT_TOPIC,
-                                             given=gt_topic is not None)
-        gt_topic = gt_topic or DEFAULT_GT_TOPIC
+        has_gt, gt_topic = _check_topics(reader, image_topic, gt_topic, copy_input)
         if estimator is None:
-            estimator = _build_estimator(checkpoint, device, precision, input_size,
-                                         semantic_format, engine)
+            estimator = _build_estimator(checkpoint, device, precision, input_size, engine)
         uses_sem = bool(estimator.uses_semantics)
-        topics = reader.topics
         if uses_sem:
             bag_topics.require_semantic_topic(reader, semantic_topic, model_optional=True)
             bag_topics.check_lossless_semantic(reader, semantic_topic)
-        wanted = {image_topic} | ({semantic_topic} if uses_sem else set())
-        if has_gt:
-            wanted.add(gt_topic)
-        read_topics = None if copy_input else wanted
         start_ns = None if start_s is None else reader.start_ns + round(start_s * 1e9)
         stop_ns = None if end_s is None else reader.start_ns + round(end_s * 1e9)
         if start_ns is not None and stop_ns is not None and stop_ns <= start_ns:
             raise BagError(f"--end ({end_s} s) must be after --start ({start_s} s)")
-        specs = {t: reader.copy_spec(t) for t in topics} if copy_input else {}
-
-        sync = StampSynchronizer(sync_tolerance_s, sync_queue_size, require_semantic=uses_sem,
-                                 jump_reset_s=max_frame_gap_s)
+        specs = {t: reader.copy_spec(t) for t in reader.topics} if copy_input else {}
         total = reader.counts.get(image_topic, 0) if start_s is None and end_s is None else None
         bar = _progress(total, progress)
-        gt_pending: OrderedDict[int, np.ndarray] = OrderedDict()
-        pred_pending: OrderedDict[int, tuple[np.ndarray, np.ndarray | None]] = OrderedDict()
-        evals: list[dict[str, Any]] = []
-        prev: _Frame | None = None
-        t_start = time.perf_counter()
-        summary.device = str(getattr(estimator, "device", ""))
-        summary.precision = str(getattr(estimator, "precision", ""))
-        summary.engine = str(getattr(estimator, "engine", ""))
-        out_names = {
-            "flow": f"{OUTPUT_NS}/flow",
-            "color": f"{OUTPUT_NS}/flow_color",
-            "boundary": f"{OUTPUT_NS}/motion_boundary",
-            "occlusion": f"{OUTPUT_NS}/occlusion",
-        }
-        if copy_input and set(out_names.values()) & set(topics):
-            raise BagError(
-                f"{in_bag}: already has {OUTPUT_NS}/ topics; cannot --copy-input into the same "
-                "topic names"
-            )
-
-        post_skipped: Counter[str] = Counter()  # counted on the output thread
-
-        def evaluate(stamp: int, pred: np.ndarray, sem1: np.ndarray | None,
-                     gt: np.ndarray) -> None:
-            if gt.shape != pred.shape:
-                post_skipped["ground truth of wrong size"] += 1
-                return
-            valid = _gt_valid(gt)
-            if not valid.any():
-                post_skipped["ground truth without valid pixels"] += 1
-                return
-            gt_clean = np.where(valid[..., None], gt, np.float32(0.0))
-            try:
-                res = metrics.evaluate_pair(pred, gt_clean, valid, semantic=sem1)
-            except InputError:  # a non-finite prediction: not scored as if it were zero
-                post_skipped["non-finite flow (not evaluated)"] += 1
-                return
-            evals.append(res)
-            summary.per_pair_metrics.append(
-                {"stamp_ns": stamp, "EPE_all": res["EPE_all"], "Fl_all": res["Fl_all"]}
-            )
-            for r in list(summary.results):
-                if r.stamp_ns == stamp:
-                    r.metrics = _plain(res)
-                    r.gt_flow, r.gt_valid = gt_clean, valid
-
-        def on_gt(stamp: int, gt: np.ndarray) -> None:
-            if stamp in pred_pending:
-                flow, sem1 = pred_pending.pop(stamp)
-                evaluate(stamp, flow, sem1, gt)
-            else:
-                gt_pending[stamp] = gt
-                while len(gt_pending) > 16:
-                    gt_pending.popitem(last=False)
-
-        def post(cur: _Frame, p: _Frame, res: Any, writer: BagWriter) -> None:
-            """Everything after the model, on the output thread (overlaps the next pair)."""
-            t0 = time.perf_counter()
-            flow = res.forward
-            occ = (boundaries.occlusion_from_fb(flow, res.backward)
-                   if occlusion and res.backward is not None else None)
-            train1 = p.labels
-            if train1 is not None and semantic_format == "labelid":
-                train1 = labelid_to_trainid(train1)
-            bnd = boundaries.motion_boundaries(flow, labels=train1, **boundary_kwargs)
-            color = flow_viz.flow_to_color(flow)
-            lt, fid = cur.log_time_ns, cur.frame_id
-            writer.write_image(out_names["flow"], cur.stamp_ns, fid, flow, "32FC2", lt)
-            writer.write_image(out_names["color"], cur.stamp_ns, fid, color, "rgb8", lt)
-            writer.write_image(out_names["boundary"], cur.stamp_ns, fid,
-                               bnd.astype(np.uint8) * np.uint8(255), "mono8", lt)
-            if occ is not None:
-                writer.write_image(out_names["occlusion"], cur.stamp_ns, fid,
-                                   occ.astype(np.uint8) * np.uint8(255), "mono8", lt)
-            summary.pairs_processed += 1
-            result = PairResult(cur.stamp_ns, p.stamp_ns, p.rgb, cur.rgb, p.labels, flow,
-                                color, bnd, occ)
-            if len(summary.results) < keep_results:
-                summary.results.append(result)
-            if has_gt:
-                if cur.stamp_ns in gt_pending:
-                    evaluate(cur.stamp_ns, flow, train1, gt_pending.pop(cur.stamp_ns))
-                else:
-                    pred_pending[cur.stamp_ns] = (flow, train1)
-                    while len(pred_pending) > 16:
-                        pred_pending.popitem(last=False)
-                        post_skipped["no ground truth for pair"] += 1
-            if on_pair is not None:
-                on_pair(result)
-            summary.post_s += time.perf_counter() - t0
-
-        def process(cur: _Frame, out: _Output) -> None:
-            nonlocal prev
-            p, prev = prev, cur
-            if p is None:
-                skipped["first frame (no previous frame)"] += 1
-                return
-            broken = pair_break(p.stamp_ns, cur.stamp_ns, max_frame_gap_s)  # the node's rule
-            if broken is not None:
-                skipped["clock jumped backwards" if broken.kind == "backwards"
-                        else "frame gap > max_frame_gap"] += 1
-                return
-            if p.rgb.shape != cur.rgb.shape:
-                skipped["image size changed"] += 1
-                return
-            t0 = time.perf_counter()
-            try:
-                res = estimator.estimate(p.rgb, cur.rgb, p.labels, cur.labels, backward=occlusion)
-            except InputError as exc:
-                skipped["rejected by the estimator"] += 1
-                reader.note_skip(image_topic, f"{in_bag}: pair at {cur.stamp_ns} ns: {exc}")
-                return
-            summary.model_s += time.perf_counter() - t0
-            out.submit(post, cur, p, res, out.writer)
-
-        def take(pairs: list[Any], out: _Output) -> None:
-            for pair in pairs:
-                frame: _Frame = pair.image
-                if pair.semantic is not None:
-                    if pair.semantic.shape != frame.rgb.shape[:2]:
-                        skipped["semantic map size differs from image"] += 1
-                        continue
-                    frame.labels = pair.semantic
-                summary.frames_synced += 1
-                process(frame, out)
-
+        for key in ("device", "precision", "engine"):
+            setattr(summary, key, str(getattr(estimator, key, "")))
+        gt = _GroundTruth(summary, post_skipped) if has_gt else None
         writer = BagWriter(out_bag, storage, overwrite=overwrite)
+        t_start = time.perf_counter()
         with exclusive_output(out_bag), _Output(writer) as out:
-            for m in reader.messages(read_topics, start_ns=start_ns, stop_ns=stop_ns,
-                                     decode=False):
+            def on_raw(m: Any) -> None:  # copy every message, count camera frames
                 if copy_input:
-                    spec = specs[m.topic]
-                    out.submit(_copy, writer, spec, m, in_bag)
+                    out.submit(_copy, writer, specs[m.topic], m, in_bag)
                     summary.copied_messages += 1
-                if m.topic not in wanted:
-                    continue
-                where = f"{in_bag}: topic {m.topic} message {m.index}"
-                try:
-                    msg = reader.decode(m.raw, m.msgtype)
-                except Exception as exc:
-                    skipped[f"undecodable {m.topic} message"] += 1
-                    reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
-                    continue
-                try:
-                    stamp = header_stamp_ns(msg)
-                    if m.topic == gt_topic:
-                        out.submit(on_gt, stamp, image_msg.image_to_flow(msg))
-                        continue
-                    if m.topic == image_topic:
-                        item = _Frame(stamp, m.log_time_ns, str(msg.header.frame_id),
-                                      compressed_image.to_rgb(msg), None)
-                        pairs = sync.add("image", stamp, item)
-                    else:
-                        labels = compressed_image.to_labels(msg, semantic_format)
-                        pairs = sync.add("semantic", stamp, labels)
-                except InputError as exc:
-                    kind = "ground-truth flow" if m.topic == gt_topic else (
-                        "image" if m.topic == image_topic else "semantic map")
-                    skipped[bag_topics.skip_reason(kind, exc)] += 1
-                    reader.note_skip(m.topic, f"{where}: {exc}")
-                    continue
-                if sync.last_rejected:
-                    skipped[f"out-of-order {m.topic} stamp"] += 1
-                take(pairs, out)
                 if m.topic == image_topic:
                     bar.update(1)
-            take(sync.flush(), out)  # an image whose map came first waits for the next map
+
+            def on_gt(topic: str, stamp: int, msg: Any) -> None:
+                out.submit(gt.add_gt, stamp, image_msg.image_to_flow(msg))
+
+            frames = SyncedFrames(
+                reader, image_topic, semantic_topic if uses_sem else None, skipped,
+                semantic_format=semantic_format, sync_tolerance_s=sync_tolerance_s,
+                queue_size=sync_queue_size, max_frame_gap_s=max_frame_gap_s,
+                other_topics={gt_topic: "ground-truth flow"} if has_gt else None,
+                on_other=on_gt, read_all=copy_input, on_raw=on_raw, start_ns=start_ns,
+                stop_ns=stop_ns)
+            write_pair = _PairWriter(writer, summary, gt, keep_results, on_pair)
+            gate = PairGate(max_frame_gap_s)  # the node's pairing rules
+            for frame in frames:
+                summary.frames_synced += 1
+                pair, broken = gate.push(frame)
+                if pair is None:
+                    skipped[broken.label if broken else "first frame (no previous frame)"] += 1
+                    continue
+                try:
+                    res = process_pair(estimator, pair, options)
+                except InputError as exc:
+                    skipped["rejected by the estimator"] += 1
+                    reader.note_skip(image_topic, f"{in_bag}: pair at {frame.stamp_ns} ns: {exc}")
+                    continue
+                summary.model_s += res.model_s
+                out.submit(write_pair, res)
             out.drain()
             bar.close()
             summary.elapsed_s = time.perf_counter() - t_start
-            stats = sync.stats()
-            summary.sync_stats = stats
-            if stats.get("dropped_image", 0):
-                skipped["image without matching semantic map"] += stats["dropped_image"]
-            pending_images = sync.pending("image") if uses_sem else 0
-            if pending_images:
-                skipped["image without matching semantic map"] += pending_images
-            if pred_pending and has_gt:
-                skipped["no ground truth for pair"] += len(pred_pending)
+            summary.sync_stats = frames.sync.stats()
+            if gt is not None and gt.unmatched:
+                skipped["no ground truth for pair"] += gt.unmatched
             skipped.update(post_skipped)
-            summary.skipped = dict(skipped)
-            if evals:
-                summary.metrics = _plain(metrics.aggregate(evals))
-                summary.pairs_evaluated = len(evals)
-            if summary.pairs_processed == 0:
-                why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no frames"
-                raise BagError(f"{in_bag}: no frame pairs could be processed ({why})")
-            summary.output_counts = dict(writer.counts)
-            text = json.dumps(summary.to_json(), indent=2, sort_keys=True) + "\n"
-            writer.add_file(METRICS_FILE, text)
-            if summary.metrics is not None:
-                writer.set_metadata("semarflow.metrics", json.dumps(
-                    {k: v for k, v in summary.metrics.items() if k != "per_class"}))
-            writer.set_metadata("semarflow.source_bag", str(in_bag))
-            writer.set_metadata("semarflow.pairs", str(summary.pairs_processed))
+            _finish(writer, summary, skipped, gt, in_bag)
     return summary
+
+
+def _check_topics(reader: BagReader, image_topic: str, gt_topic: str | None,
+                  copy_input: bool) -> tuple[bool, str]:
+    """Check the camera and ground-truth topics (and, with copy_input, that the bag has
+    no outputs of ours); returns (has ground truth, ground-truth topic)."""
+    bag_topics.require_camera_topic(reader, image_topic)
+    has_gt = bag_topics.require_gt_topic(reader, gt_topic or DEFAULT_GT_TOPIC,
+                                         given=gt_topic is not None)
+    if copy_input and set(OUTPUT_TOPICS.values()) & set(reader.topics):
+        raise BagError(f"{reader.path}: already has {OUTPUT_NS}/ topics; cannot --copy-input "
+                       "into the same topic names")
+    return has_gt, gt_topic or DEFAULT_GT_TOPIC
+
+
+def _finish(writer: BagWriter, summary: ReplaySummary, skipped: Counter[str],
+            gt: _GroundTruth | None, in_bag: Path) -> None:
+    """Summary, metrics and metadata into the output bag (or BagError: no pair at all)."""
+    from semarflow_core import metrics
+
+    summary.skipped = dict(skipped)
+    if gt is not None and gt.evals:
+        summary.metrics = _plain(metrics.aggregate(gt.evals))
+        summary.pairs_evaluated = len(gt.evals)
+    if summary.pairs_processed == 0:
+        why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no frames"
+        raise BagError(f"{in_bag}: no frame pairs could be processed ({why})")
+    summary.output_counts = dict(writer.counts)
+    writer.add_file(METRICS_FILE, json.dumps(summary.to_json(), indent=2, sort_keys=True) + "\n")
+    if summary.metrics is not None:
+        writer.set_metadata("semarflow.metrics", json.dumps(
+            {k: v for k, v in summary.metrics.items() if k != "per_class"}))
+    writer.set_metadata("semarflow.source_bag", str(in_bag))
+    writer.set_metadata("semarflow.pairs", str(summary.pairs_processed))
 
 
 def _copy(writer: BagWriter, spec: Any, m: Any, in_bag: Path) -> None:
@@ -496,16 +457,14 @@ class _Output:
 
 
 def _build_estimator(checkpoint: Any, device: str, precision: str,
-                     input_size: tuple[int, int] | None, semantic_format: str,
-                     engine: str = "auto") -> Any:
+                     input_size: tuple[int, int] | None, engine: str = "auto") -> Any:
     from semarflow_core.estimator import FlowEstimator
 
     kwargs: dict[str, Any] = {"checkpoint": checkpoint, "device": device,
-                              "precision": precision, "label_format": semantic_format,
-                              "engine": engine}
+                              "precision": precision, "engine": engine}
     if input_size is not None:
         kwargs["input_size"] = tuple(input_size)
-    return FlowEstimator(**kwargs)
+    return FlowEstimator(**kwargs)  # trainIds: labelIds are converted on decoding
 
 
 class _NoBar:

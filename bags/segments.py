@@ -2,18 +2,18 @@
 
 `semarflow bag2dataset` writes one sequence per bag, and training pairs consecutive rows
 of a sequence. Where two consecutive synchronized frames could not form a pair for the
-node (`semarflow_core.sync.pair_break`: the stamps jump backwards, or lie more than
-`max_frame_gap` apart), a new sequence starts, named `<bag sequence>.part2`, `.part3`,
-... (docs/bags.md; `_2` already names a second bag of the same name). A part with fewer
-than two kept frames is no training sequence: its frames are given back to the caller to
-delete, and its name is used by the next part.
+node (`semarflow_core.pipeline.PairGate`: the stamps jump backwards or lie more than
+`max_frame_gap` apart, or the image size changes), a new sequence starts, named
+`<bag sequence>.part2`, `.part3`, ... (docs/bags.md; `_2` already names a second bag of
+the same name). A part with fewer than two kept frames is no training sequence: its
+frames are given back to the caller to delete, and its name is used by the next part.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 
-from semarflow_core.sync import pair_break
+from semarflow_core.pipeline import Frame, PairGate
 
 Row = tuple[str, int]  # (frame name, header stamp ns), as in index.csv
 
@@ -32,7 +32,7 @@ class SequenceSplitter:
         self.skipped = skipped
         self.done: list[tuple[str, list[Row]]] = []  # finished parts with >= 2 frames
         self.rows: list[Row] = []
-        self._prev: int | None = None
+        self._gate = PairGate(max_frame_gap_s)
 
     @property
     def name(self) -> str:
@@ -40,19 +40,14 @@ class SequenceSplitter:
         k = len(self.done)
         return self.base if k == 0 else part_name(self.base, k + 1)
 
-    def next_frame(self, stamp_ns: int) -> list[Row] | None:
+    def next_frame(self, frame: Frame) -> list[Row] | None:
         """Check a synchronized frame against the previous one. On a break the current
         part ends and None is not returned: the list holds the rows of a part too short
         to keep (the caller deletes their files; usually empty). None = same part."""
-        prev, self._prev = self._prev, int(stamp_ns)
-        if prev is None:
-            return None
-        broken = pair_break(prev, stamp_ns, self.max_frame_gap_s)
+        _, broken = self._gate.push(frame)
         if broken is None:
             return None
-        kind = ("clock jumped backwards" if broken.kind == "backwards"
-                else "frame gap > max_frame_gap")
-        self.skipped[f"{kind} (new sequence, no frame lost)"] += 1
+        self.skipped[f"{broken.label} (new sequence, no frame lost)"] += 1
         return self._end_part()
 
     def _end_part(self) -> list[Row]:

@@ -1,7 +1,7 @@
 """Convert bags into the sequence layout that training reads (`semarflow bag2dataset`).
 
-One bag -> one sequence: synchronized (image, semantic map) frames, paired by header stamp
-with the same `StampSynchronizer` as the node, every `stride`-th kept; with
+One bag -> one sequence: synchronized (image, semantic map) frames, decoded and paired by
+header stamp as the node does it (`bags.frames.SyncedFrames`), every `stride`-th kept; with
 `min_flow_px` a frame is dropped while the mean OpenCV DIS flow magnitude from the last
 kept frame stays below that many pixels (ego standing still gives no training signal).
 Images are written as RGB PNG, semantic maps as uint8 trainId PNG (converted from
@@ -42,12 +42,13 @@ import numpy as np
 
 from bags import topics as bag_topics
 from bags.errors import BagError
+from bags.frames import SyncedFrames
 from bags.reader import BagReader
 from bags.segments import SequenceSplitter
-from bags.typesys import header_stamp_ns
 from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write, check_outputs
+from semarflow_core.pipeline import Frame
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 MARKER = ".bag2dataset-progress.json"
@@ -212,10 +213,6 @@ def _finished_result(layout: SequenceLayout, res: SequenceResult) -> SequenceRes
 def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
                 opts: ConvertOptions) -> SequenceResult:
     """Convert one bag into sequence `sequence` under `out_dir` (see module docstring)."""
-    from semarflow_core import compressed_image
-    from semarflow_core.labels import labelid_to_trainid
-    from semarflow_core.sync import StampSynchronizer
-
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
     layout = SequenceLayout(out_dir)
@@ -227,74 +224,31 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     static = StaticFilter() if opts.min_flow_px > 0 else None
     in_part = 0  # synchronized frames of the current part (for --stride)
 
-    def take(pairs: list[Any]) -> None:
-        nonlocal in_part, static
-        for pair in pairs:
-            res.synced += 1
-            rgb, labels = pair.image, pair.semantic
-            short = split.next_frame(pair.stamp_ns)  # the node's pairing rule
+    with BagReader(bag) as reader:
+        require_topics(reader, opts)
+        frames = SyncedFrames(reader, opts.image_topic, opts.semantic_topic, skipped,
+                              semantic_format=opts.semantic_format,
+                              sync_tolerance_s=opts.sync_tolerance_s, queue_size=60,
+                              max_frame_gap_s=opts.max_frame_gap_s)
+        for frame in frames:
+            short = split.next_frame(frame)  # the node's pairing rule
             if short is not None:  # a new sequence starts here
                 _delete_frames(layout, split.name, short)
                 in_part = 0
                 if static is not None:
                     static = StaticFilter()
             in_part += 1
-            if labels.shape != rgb.shape[:2]:
-                skipped["semantic map size differs from image"] += 1
-                continue
             if (in_part - 1) % opts.stride:
                 skipped["stride"] += 1
                 continue
             if static is not None:
-                motion = static.motion(rgb)
+                motion = static.motion(frame.rgb)
                 if motion is not None and motion < opts.min_flow_px:
                     skipped["near-static (below --min-flow-px)"] += 1
                     continue
-                static.keep(rgb)
-            if opts.semantic_format == "labelid":
-                labels = labelid_to_trainid(labels)
-            frame = frame_name(len(split.rows))
-            img_path = layout.image_path(split.name, frame)
-            sem_path = layout.semantic_path(split.name, frame)
-            if img_path.exists() and sem_path.exists():
-                res.reused += 1
-            else:
-                _write_png(img_path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), opts.png_compression)
-                _write_png(sem_path, labels, opts.png_compression)
-            split.rows.append((frame, pair.stamp_ns))
-
-    with BagReader(bag) as reader:
-        require_topics(reader, opts)
-        sync = StampSynchronizer(opts.sync_tolerance_s, 60, jump_reset_s=opts.max_frame_gap_s)
-        topics = [opts.image_topic, opts.semantic_topic]
-        for m in reader.messages(topics, decode=False):
-            where = f"{reader.path}: topic {m.topic} message {m.index}"
-            try:
-                msg = reader.decode(m.raw, m.msgtype)
-                stamp = header_stamp_ns(msg)
-                if m.topic == opts.image_topic:
-                    pairs = sync.add("image", stamp, compressed_image.to_rgb(msg))
-                else:
-                    labels = compressed_image.to_labels(msg, opts.semantic_format)
-                    if labels.dtype != np.uint8:
-                        labels = labels.astype(np.uint8)  # values checked above: 0..33 or 255
-                    pairs = sync.add("semantic", stamp, labels)
-            except InputError as exc:
-                what = "image" if m.topic == opts.image_topic else "semantic map"
-                skipped[bag_topics.skip_reason(what, exc)] += 1
-                reader.note_skip(m.topic, f"{where}: {exc}")
-                continue
-            except Exception as exc:
-                skipped[f"undecodable {m.topic} message"] += 1
-                reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
-                continue
-            if sync.last_rejected:  # counted as `semarflow replay` counts them
-                skipped[f"out-of-order {m.topic} stamp"] += 1
-            take(pairs)
-        take(sync.flush())  # an image whose map came first waits for the next map
-        unmatched = sync.stats()["dropped_image"] + sync.pending("image")
-        if unmatched:
-            skipped["image without matching semantic map"] += unmatched
+                static.keep(frame.rgb)
+            _write_frame(layout, split, frame, opts.png_compression, res)
+        res.synced = frames.synced
     parts, short = split.finish()
     _delete_frames(layout, split.name, short)
     if not parts:
@@ -309,6 +263,21 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     layout.write_index(sequence, parts[0][1])  # last: a listed sequence is complete
     res.elapsed_s = time.perf_counter() - t0
     return res
+
+
+def _write_frame(layout: SequenceLayout, split: SequenceSplitter, frame: Frame,
+                 compression: int, res: SequenceResult) -> None:
+    """Write a kept frame (RGB PNG, trainId PNG) into the current part, unless an earlier
+    run already did."""
+    name = frame_name(len(split.rows))
+    img_path = layout.image_path(split.name, name)
+    sem_path = layout.semantic_path(split.name, name)
+    if img_path.exists() and sem_path.exists():
+        res.reused += 1
+    else:
+        _write_png(img_path, cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), compression)
+        _write_png(sem_path, frame.labels, compression)
+    split.rows.append((name, frame.stamp_ns))
 
 
 def _delete_frames(layout: SequenceLayout, sequence: str, rows: list[tuple[str, int]]) -> None:

@@ -17,10 +17,11 @@ Rules (each stream is expected to be monotonic in its stamps):
   unless it lies more than `jump_reset_s` in the past: that is a time jump (a restarted
   bag or simulation clock), so both buffers are cleared (`resets`) and it starts afresh.
 
-`pair_break` is the one rule deciding whether two consecutive synchronized frames may
-form a flow pair (the node, `semarflow replay` and `semarflow bag2dataset`): not when the
-stamps go backwards (a clock jump: the flow would be stamped in the past and computed
-from a frame far away) and not when they lie more than `max_frame_gap` apart.
+`pair_break` is the stamp rule deciding whether two consecutive synchronized frames may
+form a flow pair (through `semarflow_core.pipeline.PairGate`, in the node, `semarflow
+replay` and `semarflow bag2dataset`): not when the stamps go backwards (a clock jump: the
+flow would be stamped in the past and computed from a frame far away) and not when they
+lie more than `max_frame_gap` apart.
 """
 
 from __future__ import annotations
@@ -47,6 +48,16 @@ class PairBreak:
 
     kind: str
     reason: str
+
+    @property
+    def label(self) -> str:
+        """A short summary key without numbers (replay's skip counts, bag2dataset's new
+        sequences); kind "resolution" comes from `semarflow_core.pipeline.frame_break`."""
+        return BREAK_LABELS.get(self.kind, self.kind)
+
+
+BREAK_LABELS = {"backwards": "clock jumped backwards", "gap": "frame gap > max_frame_gap",
+                "resolution": "image size changed"}
 
 
 def pair_break(prev_stamp_ns: int, cur_stamp_ns: int, max_frame_gap_s: float
@@ -82,16 +93,11 @@ class StampSynchronizer:
         require_semantic: bool = True,
         jump_reset_s: float | None = 1.0,
     ) -> None:
-        if not tolerance_s >= 0.0:
-            raise InputError(f"sync tolerance must be >= 0 s, got {tolerance_s}")
         if int(queue_size) < 1:
             raise InputError(f"sync queue_size must be >= 1, got {queue_size}")
-        if jump_reset_s is not None and not jump_reset_s >= 0.0:
-            raise InputError(f"jump_reset_s must be >= 0 s or None, got {jump_reset_s}")
-        self.tolerance_ns = round(tolerance_s * 1e9)
+        self.configure(tolerance_s, jump_reset_s)
         self.queue_size = int(queue_size)
         self.require_semantic = bool(require_semantic)
-        self.jump_reset_ns = None if jump_reset_s is None else round(jump_reset_s * 1e9)
         self._buf: dict[str, deque[tuple[int, Any]]] = {t: deque() for t in TOPICS}
         self._last: dict[str, int | None] = {t: None for t in TOPICS}
         self.pairs = 0
@@ -102,6 +108,16 @@ class StampSynchronizer:
         self.last_rejected: str | None = None
 
     # ------------------------------------------------------------------ public API
+    def configure(self, tolerance_s: float, jump_reset_s: float | None = 1.0) -> None:
+        """Set the pairing tolerance and the clock-jump distance (both s; None = never
+        reset); buffered items are kept (the node's parameters change at run time)."""
+        if not tolerance_s >= 0.0:
+            raise InputError(f"sync tolerance must be >= 0 s, got {tolerance_s}")
+        if jump_reset_s is not None and not jump_reset_s >= 0.0:
+            raise InputError(f"jump_reset_s must be >= 0 s or None, got {jump_reset_s}")
+        self.tolerance_ns = round(tolerance_s * 1e9)
+        self.jump_reset_ns = None if jump_reset_s is None else round(jump_reset_s * 1e9)
+
     def add(self, topic: str, stamp_ns: int, item: Any) -> list[SyncedPair]:
         """Add one item; return the pairs that became certain (oldest first).
 

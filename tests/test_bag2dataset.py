@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from bags.errors import BagError
-from bags.writer import BagWriter
 from bags.synthetic import T0_NS, translation_frames, write_translation_bag
 from bags.to_dataset import MARKER, ConvertOptions, convert_bags, split_sequences
+from bags.writer import BagWriter
 from semarflow_core.dataset_layout import SequenceLayout
 from semarflow_ros.cli import main
 
@@ -151,3 +151,24 @@ def test_errors(tmp_path: Path, capsys) -> None:
     with pytest.raises(BagError, match=r"fewer than 2 usable frames .*bad semantic map: .*: 3"):
         convert_bags([bad], tmp_path / "ds4", progress=False)
     assert json.loads((tmp_path / "ds4" / MARKER).read_text())["options"]["stride"] == 1
+
+
+def test_image_size_change_starts_a_new_sequence_as_the_node_resets(tmp_path: Path) -> None:
+    """The node's pair gate refuses a pair across a resolution change, so bag2dataset
+    starts `<name>.part2` there (training pairs consecutive rows of a sequence)."""
+    small, _, _ = translation_frames(3, SIZE, (2, 1))
+    big, _, _ = translation_frames(3, (64, 96), (2, 1))
+    bag = tmp_path / "resize"
+    with BagWriter(bag) as w:
+        for k, rgb in enumerate(small + big):
+            stamp = T0_NS + k * DT
+            w.write_image("/camera/image_raw", stamp, "cam", rgb, "rgb8")
+            w.write_image("/camera/semantic", stamp, "cam",
+                          np.zeros(rgb.shape[:2], np.uint8), "mono8")
+    summary = convert_bags([bag], tmp_path / "ds", ConvertOptions(), progress=False)
+    layout = SequenceLayout(tmp_path / "ds")
+    assert layout.sequences() == ["resize", "resize.part2"]
+    assert [len(layout.read_index(n)) for n in layout.sequences()] == [3, 3]
+    res = summary.sequences[0]
+    assert res.skipped == {"image size changed (new sequence, no frame lost)": 1}
+    assert _rgb(layout.image_path("resize.part2", "000000")).shape[:2] == (64, 96)
