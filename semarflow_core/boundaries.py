@@ -36,6 +36,9 @@ from semarflow_core.labels import BOUNDARY_CLASSES, NUM_CLASSES
 DEFAULT_THRESHOLD = 1.0
 DEFAULT_RELATIVE = 0.05
 DEFAULT_SEMANTIC_RADIUS = 3
+# the forward-backward occlusion test (docs/method.md, "Occlusion")
+OCC_ALPHA1 = 0.01
+OCC_ALPHA2 = 0.5
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
 
@@ -62,11 +65,22 @@ class BoundarySettings:
             raise InputError(f"boundary classes must be trainIds 0..{NUM_CLASSES - 1}, got {bad}")
 
 
-def occlusion_from_fb(flow_fw: Any, flow_bw: Any) -> Any:
-    """Occlusion mask of frame 1 from forward (1->2) and backward (2->1) flow.
+def fb_occluded(fu: Any, fv: Any, bu: Any, bv: Any) -> Any:
+    """The forward-backward test of docs/method.md, "Occlusion", the one place it is
+    written: True where |F12 + W|^2 > 0.01 (|F12|^2 + |W|^2) + 0.5, given F12 = (fu, fv)
+    and W = (bu, bv), the backward flow sampled at p + F12(p). Element-wise on numpy arrays
+    or torch tensors of one shape."""
+    su, sv = fu + bu, fv + bv
+    return su * su + sv * sv > OCC_ALPHA1 * ((fu * fu + fv * fv) + (bu * bu + bv * bv)) + OCC_ALPHA2
 
-    numpy: H x W x 2 arrays -> H x W bool. torch: (..., 2, H, W) tensors (the network's
-    layout) -> (..., H, W) bool tensor on the same device.
+
+def occlusion_from_fb(flow_fw: Any, flow_bw: Any) -> Any:
+    """Occlusion mask of frame 1 from forward (1->2) and backward (2->1) flow (`fb_occluded`).
+
+    numpy: H x W x 2 arrays -> H x W bool (the backward flow sampled with OpenCV's remap).
+    torch: (..., 2, H, W) tensors (the network's layout) -> (..., H, W) bool tensor on the
+    same device, computed in fp32 (sampled with `semarflow_core.model.warp.warp`, the
+    training losses' sampler, so it equals `training.losses.occlusion_fb`).
     """
     if type(flow_fw).__module__.startswith("torch"):
         return _occlusion_torch(flow_fw, flow_bw)
@@ -80,16 +94,19 @@ def occlusion_from_fb(flow_fw: Any, flow_bw: Any) -> Any:
     gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     bw_warped = cv2.remap(bw, gx + fw[..., 0], gy + fw[..., 1], cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    fu, fv = fw[..., 0], fw[..., 1]
-    bu, bv = bw_warped[..., 0], bw_warped[..., 1]
-    su, sv = fu + bu, fv + bv  # per component: a reduction over a size-2 axis is slow
-    return su * su + sv * sv > 0.01 * (fu * fu + fv * fv + bu * bu + bv * bv) + 0.5
+    return fb_occluded(fw[..., 0], fw[..., 1], bw_warped[..., 0], bw_warped[..., 1])
+
+
+def occlusion_fb_torch(flow_fw: Any, flow_bw: Any) -> Any:
+    """B x 2 x H x W forward and backward flow -> B x 1 x H x W bool occlusion of frame 1,
+    in the dtype of the flows (the training losses' form of `occlusion_from_fb`)."""
+    from semarflow_core.model.warp import warp
+
+    bw_warped = warp(flow_bw, flow_fw, padding="zeros")
+    return fb_occluded(flow_fw[:, 0:1], flow_fw[:, 1:2], bw_warped[:, 0:1], bw_warped[:, 1:2])
 
 
 def _occlusion_torch(flow_fw: Any, flow_bw: Any) -> Any:
-    import torch
-    import torch.nn.functional as F
-
     if flow_fw.shape != flow_bw.shape or flow_fw.dim() < 3 or flow_fw.shape[-3] != 2:
         raise InputError(
             f"forward and backward flow must both be (..., 2, H, W), got "
@@ -99,16 +116,7 @@ def _occlusion_torch(flow_fw: Any, flow_bw: Any) -> Any:
     h, w = flow_fw.shape[-2:]
     fw = flow_fw.reshape(-1, 2, h, w).float()
     bw = flow_bw.reshape(-1, 2, h, w).float()
-    ys, xs = torch.meshgrid(torch.arange(h, device=fw.device, dtype=fw.dtype),
-                            torch.arange(w, device=fw.device, dtype=fw.dtype), indexing="ij")
-    x = (xs + fw[:, 0]) * (2.0 / max(w - 1, 1)) - 1.0
-    y = (ys + fw[:, 1]) * (2.0 / max(h - 1, 1)) - 1.0
-    grid = torch.stack([x, y], dim=-1)
-    bw_warped = F.grid_sample(bw, grid, mode="bilinear", padding_mode="zeros",
-                              align_corners=True)
-    diff = ((fw + bw_warped) ** 2).sum(1)
-    mag = (fw**2).sum(1) + (bw_warped**2).sum(1)
-    return (diff > 0.01 * mag + 0.5).reshape(*lead, h, w)
+    return occlusion_fb_torch(fw, bw).reshape(*lead, h, w)
 
 
 def flow_difference(flow: np.ndarray) -> np.ndarray:

@@ -2,8 +2,9 @@
 
 import torch
 
+from semarflow_core.model.warp import pixel_grid
 from training import augment as A
-from training.losses import pixel_grid
+from training.losses import ar_loss
 
 
 def _gen(seed=0):
@@ -77,7 +78,7 @@ def test_ar_transform_shapes_appearance_and_determinism():
     assert out1["valid"].shape == (b, 1, h, w)
     assert 0.3 < out1["valid"].mean() < 1.0
     pred = out1["flow"].clone().requires_grad_(True)
-    loss = A.ar_loss(pred, out1["flow"], out1["valid"])
+    loss = ar_loss(pred, out1["flow"], out1["valid"])
     assert loss.item() == 0.0
 
 

@@ -1,5 +1,6 @@
 """Tests of training.losses: warping, occlusion, photometric distances, smoothness."""
 
+import pytest
 import torch
 
 from training import losses as L
@@ -110,3 +111,62 @@ def test_masked_flow_l1():
     m[..., :2, :] = 1
     b[..., 2:, :] = 100
     assert abs(L.masked_flow_l1(a, b, m).item() - 2.0) < 1e-5
+
+
+def _cfg(**over):
+    cfg = {"loss": {"stage1": 10, "occlusion_before": "range", "occlusion_after": "fb",
+                    "photometric": {"weight": 1.0, "start": 0, "stop": None},
+                    "supervised": {"weight": 0.0, "start": 0, "stop": None}},
+           "ar": {"enabled": True, "start": 10, "weight": 0.02},
+           "sem_aug": {"enabled": True, "start": 30, "weight": 0.02}}
+    for key, value in over.items():
+        section, name = key.split("__")
+        cfg[section][name] = value
+    return cfg
+
+
+def test_total_loss_is_the_papers_weighted_sum():
+    """l = l_ph + 0.02 (l_ar + l_aug) with the paper's weights; a missing term adds 0."""
+    w = L.LossWeights.from_config(_cfg())
+    assert w == L.LossWeights(photometric=1.0, supervised=0.0, ar=0.02, aug=0.02)
+    terms = {"photometric": torch.tensor(0.5), "ar": torch.tensor(2.0),
+             "aug": torch.tensor(3.0)}
+    zero = torch.zeros(())
+    assert L.total_loss(terms, w, zero).item() == pytest.approx(0.5 + 0.02 * (2.0 + 3.0))
+    assert L.total_loss({"photometric": torch.tensor(0.5)}, w, zero).item() == 0.5
+    assert L.total_loss({}, w, zero).item() == 0.0
+    sup = L.LossWeights(photometric=0.0, supervised=2.0)
+    assert L.total_loss({"supervised": torch.tensor(1.5)}, sup, zero).item() == 3.0
+    with pytest.raises(ValueError, match="unknown loss terms"):
+        L.total_loss({"smoothness": torch.tensor(1.0)}, w, zero)
+
+
+def test_terms_at_follows_the_schedule():
+    cfg = _cfg()
+    first = L.terms_at(cfg, 0)
+    assert (first.photometric, first.ar, first.aug, first.supervised) == (True, False, False,
+                                                                          False)
+    assert first.occlusion == "range" and first.stage == 0 and first.needs_backward
+    mid = L.terms_at(cfg, 10)
+    assert mid.stage1 and mid.ar and not mid.aug and mid.occlusion == "fb" and mid.stage == 1
+    late = L.terms_at(cfg, 30)
+    assert late.aug and late.stage == 2
+    sup_then_unsup = _cfg(loss__supervised={"weight": 1.0, "start": 0, "stop": 5},
+                          loss__photometric={"weight": 1.0, "start": 5, "stop": None},
+                          ar__enabled=False, sem_aug__enabled=False)
+    early, after = L.terms_at(sup_then_unsup, 4), L.terms_at(sup_then_unsup, 5)
+    assert early.supervised and not early.photometric and not early.needs_backward
+    assert after.photometric and not after.supervised
+
+
+def test_occlusion_fb_is_the_boundaries_test():
+    """The training mask and the node's torch mask are one computation (bit-identical)."""
+    from semarflow_core.boundaries import occlusion_from_fb
+
+    g = torch.Generator().manual_seed(4)
+    f12 = torch.tensor([2.5, -1.0]).view(1, 2, 1, 1) + torch.randn(2, 2, 24, 40, generator=g)
+    f21 = torch.tensor([-2.5, 1.0]).view(1, 2, 1, 1) + torch.randn(2, 2, 24, 40, generator=g)
+    occ = L.occlusion_fb(f12, f21)
+    assert occ.shape == (2, 1, 24, 40) and occ.dtype == torch.float32
+    assert 0.05 < occ.mean() < 0.95
+    assert torch.equal(occ[:, 0].bool(), occlusion_from_fb(f12, f21))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from training.losses import masked_flow_l1, pixel_grid, sample_at
+from semarflow_core.model.warp import pixel_grid, sample_at
 
 IGNORE = 255
 
@@ -207,8 +207,3 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
     s2 = transform_labels(sem2, prm.t2) if sem2 is not None else None
     f, v = transform_flow(flow, valid, prm.t1, prm.t2)
     return {"img1": i1, "img2": i2, "sem1": s1, "sem2": s2, "flow": f, "valid": v}
-
-
-def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Masked mean L1 between second-pass flow and the transformed first-pass flow."""
-    return masked_flow_l1(pred, target.detach(), valid)

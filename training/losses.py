@@ -1,65 +1,40 @@
-"""Unsupervised flow losses: warping, occlusion masks, photometric distances, smoothness.
+"""The training objective: every loss term, their weights and their sum (`total_loss`).
 
-Everything follows the SemARFlow / ARFlow recipe (docs/method.md, "Occlusion" and
-"Photometric loss"):
+Everything follows the SemARFlow / ARFlow recipe (docs/method.md, "Occlusion",
+"Photometric loss", "AR self-supervision", "Schedule"):
 - occlusion by forward-backward consistency (|F12 + F21(x + F12)|^2 > 0.01 (|F12|^2 +
   |F21(x + F12)|^2) + 0.5) or, early in training, by the backward "range map" test;
 - photometric distances L1, SSIM (3x3) and census (3x3 soft ternary) between an image and
   the other image warped back by the flow (border padding), occlusion-masked and
   normalised by the mean visible fraction, summed over pyramid levels with weights
   (finest first) and averaged over both directions;
-- optional 2nd-order edge-aware smoothness (ARFlow rows of the tables).
+- optional 2nd-order edge-aware smoothness (ARFlow rows of the tables);
+- the masked L1 of the AR and semantic-augmentation passes (`ar_loss`);
+- the supervised multi-scale EPE on synthetic ground truth (this project's addition);
+- which terms are on at an iteration (`terms_at`) and their weighted sum (`total_loss`).
 
 All functions take batched NCHW tensors and are fully vectorised.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 
-OCC_ALPHA1 = 0.01
-OCC_ALPHA2 = 0.5
+from semarflow_core.boundaries import occlusion_fb_torch
+from semarflow_core.model.warp import pixel_grid, warp
+
 RANGE_THRESHOLD = 0.2
 
 
-def pixel_grid(b: int, h: int, w: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    """B x 2 x H x W pixel coordinates (x, y) of every pixel."""
-    ys, xs = torch.meshgrid(
-        torch.arange(h, device=device, dtype=dtype),
-        torch.arange(w, device=device, dtype=dtype),
-        indexing="ij",
-    )
-    return torch.stack((xs, ys), 0).unsqueeze(0).expand(b, 2, h, w)
-
-
-def sample_at(
-    x: torch.Tensor, coords: torch.Tensor, mode: str = "bilinear", padding: str = "border"
-) -> torch.Tensor:
-    """Sample `x` (B x C x H x W) at absolute pixel coordinates `coords` (B x 2 x h x w)."""
-    h, w = x.shape[-2:]
-    gx = coords[:, 0] * (2.0 / max(w - 1, 1)) - 1.0
-    gy = coords[:, 1] * (2.0 / max(h - 1, 1)) - 1.0
-    grid = torch.stack((gx, gy), dim=-1)
-    return F.grid_sample(x, grid, mode=mode, padding_mode=padding, align_corners=True)
-
-
-def warp(x: torch.Tensor, flow: torch.Tensor, padding: str = "border") -> torch.Tensor:
-    """Backward-warp `x` by `flow`: out(p) = x(p + flow(p)), bilinear, align_corners=True."""
-    b, _, h, w = flow.shape
-    coords = pixel_grid(b, h, w, flow.device, flow.dtype) + flow
-    return sample_at(x, coords, padding=padding)
-
-
 def occlusion_fb(flow12: torch.Tensor, flow21: torch.Tensor) -> torch.Tensor:
-    """Occlusion of frame 1 (B x 1 x H x W float, 1 = occluded) by fw-bw consistency."""
-    flow21_w = warp(flow21, flow12, padding="zeros")
-    diff = (flow12 + flow21_w).pow(2).sum(1, keepdim=True)
-    mag = flow12.pow(2).sum(1, keepdim=True) + flow21_w.pow(2).sum(1, keepdim=True)
-    return (diff > OCC_ALPHA1 * mag + OCC_ALPHA2).float()
+    """Occlusion of frame 1 (B x 1 x H x W float, 1 = occluded) by fw-bw consistency
+    (`semarflow_core.boundaries.fb_occluded`, the one home of the test)."""
+    return occlusion_fb_torch(flow12, flow21).float()
 
 
 def range_map(flow21: torch.Tensor) -> torch.Tensor:
@@ -173,13 +148,13 @@ class PhotometricConfig:
     @classmethod
     def from_loss_section(cls, loss: dict, stage1: bool) -> PhotometricConfig:
         """The config's ``loss`` section before (L1 + SSIM) or after stage 1 (census)."""
-        lw = loss["weights_after" if stage1 else "weights_before"]
+        distances = loss["weights_after" if stage1 else "weights_before"]
         return cls(level_weights=tuple(loss["level_weights"]),
                    smooth_weight=float(loss["smooth_weight"]),
                    smooth_alpha=float(loss["smooth_alpha"]),
                    with_backward=bool(loss["with_backward"]),
-                   weights=PhotometricWeights(float(lw["l1"]), float(lw["ssim"]),
-                                              float(lw["census"])))
+                   weights=PhotometricWeights(float(distances["l1"]), float(distances["ssim"]),
+                                              float(distances["census"])))
 
 
 def masked_photometric(
@@ -250,6 +225,13 @@ def masked_flow_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor)
     return (d * mask).sum() / (mask.sum() + 1e-7)
 
 
+def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """l_ar (and l_aug) of docs/method.md, "AR self-supervision": sum(mask' |F' - U'|_1) /
+    sum(mask') between the second (third) pass's output 0 `pred` and the transformed
+    first-pass flow `target`, which is detached."""
+    return masked_flow_l1(pred, target.detach(), valid)
+
+
 # ------------------------------------------------------------------ supervised loss
 # PWC-Net's level weights (finest first) for per-level sums of the endpoint error in
 # input-pixel units (docs/training.md, "Supervised pre-training on synthetic ground truth").
@@ -301,3 +283,89 @@ def supervised_flow_loss(flows: Sequence[torch.Tensor], gt: torch.Tensor, valid:
             d = (err.abs().sum(1, keepdim=True) + eps).pow(q)
         total = total + weight * (d * m).sum()
     return total / (w0 * count0)
+
+
+# ------------------------------------------------------------------------ the objective
+LOSS_TERMS = ("photometric", "supervised", "ar", "aug")
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the terms of `total_loss`. The defaults are the paper's (docs/method.md,
+    "Semantic augmentation and the occluder cache": l = l_ph + 0.02 (l_ar + l_aug));
+    `supervised` is this project's addition, 0 in every paper config."""
+
+    photometric: float = 1.0
+    supervised: float = 0.0
+    ar: float = 0.02
+    aug: float = 0.02
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> LossWeights:
+        """The weights of a resolved training config (loss.photometric.weight,
+        loss.supervised.weight, ar.weight, sem_aug.weight)."""
+        return cls(photometric=float(cfg["loss"]["photometric"]["weight"]),
+                   supervised=float(cfg["loss"]["supervised"]["weight"]),
+                   ar=float(cfg["ar"]["weight"]), aug=float(cfg["sem_aug"]["weight"]))
+
+
+def total_loss(terms: Mapping[str, torch.Tensor], weights: LossWeights,
+               zero: torch.Tensor) -> torch.Tensor:
+    """The objective of one iteration (docs/method.md, "Schedule"):
+
+        l = w_ph l_ph + w_sup l_sup + lambda_ar l_ar + lambda_aug l_aug
+
+    `terms` holds the terms computed at this iteration under the names of `LOSS_TERMS`
+    (`terms_at` says which are on); a term left out adds nothing. The sum starts from
+    `zero` (a 0-d tensor on the training device) and adds in the order above."""
+    unknown = sorted(set(terms) - set(LOSS_TERMS))
+    if unknown:
+        raise ValueError(f"unknown loss terms {unknown}; expected {LOSS_TERMS}")
+    total = zero
+    for name in LOSS_TERMS:
+        if name in terms:
+            total = total + getattr(weights, name) * terms[name]
+    return total
+
+
+@dataclass(frozen=True)
+class ActiveTerms:
+    """What one iteration computes (docs/method.md, "Schedule"): before `loss.stage1` the
+    first pass's photometric term is L1 + SSIM with range-map occlusion, from it census
+    with forward-backward occlusion; the AR pass from `ar.start`, semantic augmentation
+    from `sem_aug.start`; photometric and supervised terms by their weight, start, stop."""
+
+    stage1: bool
+    photometric: bool
+    supervised: bool
+    ar: bool
+    aug: bool
+    occlusion: str  # "range" or "fb": the first pass's occlusion test
+
+    @property
+    def needs_backward(self) -> bool:
+        """The backward flow serves the photometric term and the masks of the AR / aug passes."""
+        return self.photometric or self.ar or self.aug
+
+    @property
+    def stage(self) -> int:
+        """0 before stage 1, 1 from stage 1 (census + AR), 2 from semantic augmentation."""
+        return 2 if self.aug else 1 if self.stage1 else 0
+
+
+def _term_on(term: Mapping[str, Any], it: int) -> bool:
+    stop = term.get("stop")
+    return (float(term["weight"]) > 0 and it >= int(term["start"])
+            and (stop is None or it < int(stop)))
+
+
+def terms_at(cfg: Mapping[str, Any], it: int) -> ActiveTerms:
+    """The terms a resolved training config turns on at iteration `it`."""
+    stage1 = it >= int(cfg["loss"]["stage1"])
+    return ActiveTerms(
+        stage1=stage1,
+        photometric=_term_on(cfg["loss"]["photometric"], it),
+        supervised=_term_on(cfg["loss"]["supervised"], it),
+        ar=bool(cfg["ar"]["enabled"]) and it >= int(cfg["ar"]["start"]),
+        aug=bool(cfg["sem_aug"]["enabled"]) and it >= int(cfg["sem_aug"]["start"]),
+        occlusion=cfg["loss"]["occlusion_after" if stage1 else "occlusion_before"])

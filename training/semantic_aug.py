@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from semarflow_core.labels import POLES, SKY, VEHICLES
-from training.losses import pixel_grid, sample_at, warp
+from semarflow_core.model.warp import pixel_grid, sample_at, warp
 
 REFERENCE_SIZE = (256, 832)
 CLASSES = ("vehicle", "pole")

@@ -7,7 +7,8 @@ One iteration (docs/method.md, "Schedule"):
    against the transformed first-pass flow;
 3. from `sem_aug.start`: the semantic-augmentation pass (training.semantic_aug) with the
    occluder cache, then the batch's objects are pushed into the cache;
-total = l_ph + w_ar l_ar + w_aug l_aug, gradient norm clipped, Adam step.
+4. `training.losses.total_loss` of the terms that are on (`terms_at`): l = l_ph + w_sup
+   l_sup + w_ar l_ar + w_aug l_aug; gradient norm clipped, Adam step.
 
 The run directory holds ``config.yaml`` (resolved), ``train.log``, ``metrics.jsonl``,
 TensorBoard events (``tb/``) and ``checkpoints/``: ``last.pt`` / ``best.pt`` in the
@@ -35,14 +36,17 @@ from semarflow_core.errors import CheckpointError, InputError, TrainingError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.model import build_model, one_hot_labels
 from training import distributed as dist_utils
-from training.augment import ARConfig, ar_loss, ar_transform
+from training.augment import ARConfig, ar_transform
 from training.config import save_config, section_kwargs
 from training.datasets import build_dataset
 from training.losses import (
+    LossWeights,
     PhotometricConfig,
-    masked_flow_l1,
+    ar_loss,
     photometric_loss,
     supervised_flow_loss,
+    terms_at,
+    total_loss,
     visibility,
 )
 from training.rng_state import capture_rng, reseed, restore_rng
@@ -96,8 +100,9 @@ class Trainer:
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(seed * 1000 + self.rank + 1)
         self.ar_cfg = ARConfig.from_dict(section_kwargs(cfg["ar"], ARConfig))
-        self.sa_cfg = SemAugConfig.from_dict(section_kwargs(cfg["sem_aug"], SemAugConfig))
-        self.cache = OccluderCache(self.sa_cfg.classes, self.sa_cfg.cache_size, self.device)
+        self.aug_cfg = SemAugConfig.from_dict(section_kwargs(cfg["sem_aug"], SemAugConfig))
+        self.cache = OccluderCache(self.aug_cfg.classes, self.aug_cfg.cache_size, self.device)
+        self.loss_weights = LossWeights.from_config(cfg)
         amp = resolve_amp(cfg["run"]["amp"], self.device)
         self.amp = amp
         if amp == "fp16" and self.device.type != "cuda":
@@ -170,7 +175,8 @@ class Trainer:
         return next(self._loader_iter)
 
     # ------------------------------------------------------------------------ one step
-    def _oh(self, sem: torch.Tensor | None) -> torch.Tensor | None:
+    def _one_hot(self, sem: torch.Tensor | None) -> torch.Tensor | None:
+        """The network's semantic input: one-hot maps for models that take semantics."""
         return one_hot_labels(sem) if self.mcfg.uses_semantics and sem is not None else None
 
     def _autocast(self):
@@ -182,15 +188,19 @@ class Trainer:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
 
-    def _active(self, term: dict[str, Any], it: int) -> bool:
-        stop = term.get("stop")
-        return (float(term["weight"]) > 0 and it >= int(term["start"])
-                and (stop is None or it < int(stop)))
+    def _forward(self, img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | None,
+                 sem2: torch.Tensor | None, with_backward: bool = False) -> dict[str, Any]:
+        with self._autocast():
+            return self.net(img1, img2, self._one_hot(sem1), self._one_hot(sem2),
+                            with_backward=with_backward)
 
     def step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """One optimisation step; returns losses and per-pass timings."""
-        it = self.iteration
-        c = self.cfg
+        """One iteration of docs/method.md, "Schedule": the first pass, the AR pass, the
+        semantic-augmentation pass, `total_loss` of the terms that are on, an Adam step.
+        Returns the loss terms, diagnostics and per-pass timings."""
+        on = terms_at(self.cfg, self.iteration)
+        terms: dict[str, torch.Tensor] = {}
+        logs: dict[str, float] = {}
         times: dict[str, float] = {}
         t0 = time.perf_counter()
         img1 = batch["img1"].to(self.device, non_blocking=True).float() / 255.0
@@ -198,98 +208,99 @@ class Trainer:
         sem1 = batch["sem1"].to(self.device, non_blocking=True)
         sem2 = batch["sem2"].to(self.device, non_blocking=True)
         self.net.train()
-        stage1 = it >= int(c["loss"]["stage1"])
-        use_photo = self._active(c["loss"]["photometric"], it)
-        use_sup = self._active(c["loss"]["supervised"], it)
-        use_ar = c["ar"]["enabled"] and it >= int(c["ar"]["start"])
-        use_sa = c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"])
-        # the backward flow serves the photometric term and the occlusion masks of AR/aug
-        need_bw = use_photo or use_ar or use_sa
-        occ_mode = c["loss"]["occlusion_after" if stage1 else "occlusion_before"]
-        with self._autocast():
-            out = self.net(img1, img2, self._oh(sem1), self._oh(sem2), with_backward=need_bw)
-        loss = img1.new_zeros(())
-        logs: dict[str, float] = {}
-        noc = torch.ones_like(img1[:, :1])
-        if use_photo:
-            pcfg = PhotometricConfig.from_loss_section(c["loss"], stage1)
-            l_ph, parts = photometric_loss(img1, img2, out["flows_fw"], out["flows_bw"], pcfg,
-                                           occlusion=occ_mode)
-            loss = loss + float(c["loss"]["photometric"]["weight"]) * l_ph
-            noc = parts["visible1"]
+
+        # 1. first pass: forward and backward flow, the photometric (and supervised) term
+        out = self._forward(img1, img2, sem1, sem2, with_backward=on.needs_backward)
+        visible = torch.ones_like(img1[:, :1])  # frame 1's visibility, masks of passes 2, 3
+        if on.photometric:
+            photo_cfg = PhotometricConfig.from_loss_section(self.cfg["loss"], on.stage1)
+            terms["photometric"], parts = photometric_loss(
+                img1, img2, out["flows_fw"], out["flows_bw"], photo_cfg, occlusion=on.occlusion)
+            visible = parts["visible1"]
             logs.update({"loss/photo": float(parts["photo"]),
                          "loss/smooth": float(parts["smooth"])})
-        elif need_bw:
-            noc = visibility(out["flows_fw"][0].float(), out["flows_bw"][0].float(), occ_mode)
-        if use_sup:
-            gt = batch["flow"].to(self.device, non_blocking=True)
-            valid = batch["valid"].to(self.device, non_blocking=True)[:, None].float()
-            sup = c["loss"]["supervised"]
-            l_sup = supervised_flow_loss(out["flows_fw"], gt, valid, sup["level_weights"],
-                                         sup["norm"])
-            loss = loss + float(sup["weight"]) * l_sup
-            logs["loss/supervised"] = float(l_sup.detach())
-            with torch.no_grad():
-                err = (out["flows_fw"][0].float() - gt).pow(2).sum(1, keepdim=True).sqrt()
-                logs["train/epe"] = float((err * valid).sum() / valid.sum().clamp_min(1))
+        elif on.needs_backward:
+            visible = visibility(out["flows_fw"][0].float(), out["flows_bw"][0].float(),
+                                 on.occlusion)
+        if on.supervised:
+            terms["supervised"] = self._supervised_term(out["flows_fw"], batch, logs)
         self._sync()
         times["time/first_pass"] = time.perf_counter() - t0
-        logs["occ/visible"] = float(noc.mean())
+        logs["occ/visible"] = float(visible.mean())
         flow0 = out["flows_fw"][0].detach().float()
-        self._vis = {"img1": img1[:1], "flow": flow0[:1], "occ": 1 - noc[:1]}
-        if use_ar:
+        self._vis = {"img1": img1[:1], "flow": flow0[:1], "occ": 1 - visible[:1]}
+
+        # 2. AR pass: the transformed pair against the transformed first-pass flow
+        if on.ar:
             t1 = time.perf_counter()
-            t = ar_transform(img1, img2, sem1, sem2, flow0, noc, self.ar_cfg, self.gen)
-            with self._autocast():
-                out2 = self.net(t["img1"], t["img2"], self._oh(t["sem1"]), self._oh(t["sem2"]))
-            l_ar = ar_loss(out2["flows_fw"][0], t["flow"], t["valid"])
-            loss = loss + float(c["ar"]["weight"]) * l_ar
-            logs["loss/ar"] = float(l_ar.detach())
-            logs["occ/ar_valid"] = float(t["valid"].mean())
-            self._vis["ar_img1"] = t["img1"][:1]
+            tr = ar_transform(img1, img2, sem1, sem2, flow0, visible, self.ar_cfg, self.gen)
+            out2 = self._forward(tr["img1"], tr["img2"], tr["sem1"], tr["sem2"])
+            terms["ar"] = ar_loss(out2["flows_fw"][0], tr["flow"], tr["valid"])
+            logs["loss/ar"] = float(terms["ar"].detach())
+            logs["occ/ar_valid"] = float(tr["valid"].mean())
+            self._vis["ar_img1"] = tr["img1"][:1]
             self._sync()
             times["time/ar_pass"] = time.perf_counter() - t1
-        if use_sa:
+
+        # 3. semantic augmentation: cached objects pasted in, then this batch's are cached
+        if on.aug:
             t1 = time.perf_counter()
-            sa = semantic_augment(img1, img2, sem1, sem2, flow0, noc, self.cache, self.sa_cfg,
-                                  self.gen)
-            if sa is not None:
-                with self._autocast():
-                    out3 = self.net(sa["img1"], sa["img2"], self._oh(sa["sem1"]),
-                                    self._oh(sa["sem2"]))
-                l_aug = masked_flow_l1(out3["flows_fw"][0], sa["flow"], sa["valid"])
-                loss = loss + float(c["sem_aug"]["weight"]) * l_aug
-                logs["loss/aug"] = float(l_aug.detach())
-                self._vis["aug_img1"] = sa["img1"][:1]
-            self.cache.add_batch(img1, sem1, flow0, self.sa_cfg, self.gen)
+            aug = semantic_augment(img1, img2, sem1, sem2, flow0, visible, self.cache,
+                                   self.aug_cfg, self.gen)
+            if aug is not None:
+                out3 = self._forward(aug["img1"], aug["img2"], aug["sem1"], aug["sem2"])
+                terms["aug"] = ar_loss(out3["flows_fw"][0], aug["flow"], aug["valid"])
+                logs["loss/aug"] = float(terms["aug"].detach())
+                self._vis["aug_img1"] = aug["img1"][:1]
+            self.cache.add_batch(img1, sem1, flow0, self.aug_cfg, self.gen)
             for cls in self.cache.classes:
                 logs[f"cache/{cls}"] = float(self.cache.size(cls))
             self._sync()
             times["time/sem_pass"] = time.perf_counter() - t1
+
+        loss = total_loss(terms, self.loss_weights, img1.new_zeros(()))
         t1 = time.perf_counter()
-        lr = lr_at(it, c["optim"]["lr"], self.schedule_iters)
+        lr, grad_norm = self._optimise(loss)
+        times["time/backward"] = time.perf_counter() - t1
+        logs.update({"loss/total": float(loss.detach()), "lr": lr, "grad_norm": grad_norm,
+                     "stage": float(on.stage)})
+        logs.update(times)
+        return logs
+
+    def _supervised_term(self, flows: list[torch.Tensor], batch: dict[str, torch.Tensor],
+                         logs: dict[str, float]) -> torch.Tensor:
+        """The supervised multi-scale EPE against the batch's ground truth (docs/method.md,
+        "Additions of this project"); logs it and the training EPE of output 0."""
+        gt = batch["flow"].to(self.device, non_blocking=True)
+        valid = batch["valid"].to(self.device, non_blocking=True)[:, None].float()
+        sup = self.cfg["loss"]["supervised"]
+        term = supervised_flow_loss(flows, gt, valid, sup["level_weights"], sup["norm"])
+        logs["loss/supervised"] = float(term.detach())
+        with torch.no_grad():
+            err = (flows[0].float() - gt).pow(2).sum(1, keepdim=True).sqrt()
+            logs["train/epe"] = float((err * valid).sum() / valid.sum().clamp_min(1))
+        return term
+
+    def _optimise(self, loss: torch.Tensor) -> tuple[float, float]:
+        """Backward, gradient norm clipped at optim.grad_clip, Adam step at the schedule's
+        learning rate; returns (learning rate, gradient norm before clipping)."""
+        optim = self.cfg["optim"]
+        lr = lr_at(self.iteration, optim["lr"], self.schedule_iters)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(loss).backward()
         self.scaler.unscale_(self.optimizer)
-        gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(),
-                                               float(c["optim"]["grad_clip"]))
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(),
+                                                   float(optim["grad_clip"]))
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self._sync()
-        times["time/backward"] = time.perf_counter() - t1
-        logs.update({"loss/total": float(loss.detach()), "lr": lr, "grad_norm": float(gnorm),
-                     "stage": float(self.stage_of(it))})
-        logs.update(times)
-        return logs
+        return lr, float(grad_norm)
 
     def stage_of(self, it: int) -> int:
         """0 before stage 1, 1 from stage 1 (census + AR), 2 from semantic augmentation."""
-        c = self.cfg
-        if c["sem_aug"]["enabled"] and it >= int(c["sem_aug"]["start"]):
-            return 2
-        return 1 if it >= int(c["loss"]["stage1"]) else 0
+        return terms_at(self.cfg, it).stage
 
     # ------------------------------------------------------------------------ training
     def train(self) -> dict[str, Any]:
@@ -370,7 +381,7 @@ class Trainer:
     # ---------------------------------------------------------------------- validation
     def validate(self) -> dict[str, Any]:
         """Metrics (semarflow_core.metrics) on every validation set; keys 'name/metric'."""
-        return evaluate_sets(self.model, self.val_sets, self.device, self._autocast, self._oh,
+        return evaluate_sets(self.model, self.val_sets, self.device, self._autocast, self._one_hot,
                              int(self.cfg["run"]["val_max_pairs"]))
 
     def _validate_and_track(self, it: int) -> None:
