@@ -58,9 +58,43 @@ def test_bad_reports_and_compare_names_are_clear_errors(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "BENCH_DIR" in proc.stderr
 
 
+def _expected_epe(bench: Path, ckpt: Path | None, semantics: str) -> dict[str, float]:
+    """EPE-all per pair computed here, independently of the script: zero flow (ckpt None)
+    or the model given the pair's own maps, the next pair's ("shuffled") or all-ignore."""
+    import cv2
+    import numpy as np
+    import torch
+
+    from semarflow_core import flow_io, metrics
+    from semarflow_core.dataset_layout import FlowBenchmarkLayout
+    from semarflow_core.estimator import FlowEstimator
+
+    torch.set_num_threads(1)
+    layout = FlowBenchmarkLayout(bench)
+    ids = layout.pair_ids()
+    est = (FlowEstimator(ckpt, device="cpu", precision="fp32", input_size=(64, 128),
+                         engine="torch") if ckpt else None)
+    out = {}
+    for n, pid in enumerate(ids):
+        img1, img2 = (cv2.imread(str(layout.image_path(pid, k)))[..., ::-1].copy()
+                      for k in (10, 11))
+        source = ids[(n + 1) % len(ids)] if semantics == "shuffled" else pid
+        labels = [cv2.imread(str(layout.semantic_path(source, k)), cv2.IMREAD_UNCHANGED)
+                  for k in (10, 11)]
+        if semantics == "blank":
+            labels = [np.full_like(lab, 255) for lab in labels]
+        gt, valid = flow_io.read_flow(layout.flow_occ_path(pid))
+        pred = (est.estimate(img1, img2, *labels).forward if est
+                else np.zeros_like(gt))
+        out[pid] = metrics.evaluate_pair(pred, gt, valid)["EPE_all"]
+    return out
+
+
 def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
     """A real (tiny) benchmark: rows per method and semantic mode, per-pair numbers kept;
-    a semantic model given other maps (shuffled / blank) computes a different flow."""
+    each row's per-pair EPE equals the one computed here with the maps that mode means
+    (own, the next pair's, all ignore), and the semantic model's flow depends on them."""
+    import pytest
     from node_helpers import make_checkpoint
 
     from semarflow_ros.cli import main
@@ -74,13 +108,17 @@ def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
                 "--semantics", "true,shuffled,blank", "--threads", "1", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(out.read_text())["results"]
-    assert set(rows) == {"zero flow", "m @64x128 fp32", "m @64x128 fp32 sem=shuffled",
-                         "m @64x128 fp32 sem=blank"}
-    assert all(len(r["per_pair"]) == 2 for r in rows.values())
-    true, shuffled, blank = (rows[k]["EPE_all"] for k in ("m @64x128 fp32",
-                                                          "m @64x128 fp32 sem=shuffled",
-                                                          "m @64x128 fp32 sem=blank"))
-    assert true != shuffled and true != blank
+    names = {"true": "m @64x128 fp32", "shuffled": "m @64x128 fp32 sem=shuffled",
+             "blank": "m @64x128 fp32 sem=blank"}
+    assert set(rows) == {"zero flow", *names.values()}
+    zero = {pid: r["EPE_all"] for pid, r in rows["zero flow"]["per_pair"].items()}
+    assert zero == pytest.approx(_expected_epe(bench, None, "true"), abs=1e-6)
+    for mode, name in names.items():
+        got = {pid: r["EPE_all"] for pid, r in rows[name]["per_pair"].items()}
+        assert got == pytest.approx(_expected_epe(bench, ckpt, mode), rel=1e-4), mode
+        assert rows[name]["EPE_all"] == pytest.approx(sum(got.values()) / len(got), rel=1e-6)
+    true, shuffled, blank = (rows[names[m]]["EPE_all"] for m in ("true", "shuffled", "blank"))
+    assert abs(true - shuffled) > 1e-4 and abs(true - blank) > 1e-4
     assert _run(str(bench), "--semantics", "wrong").returncode == 2
 
 

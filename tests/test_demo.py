@@ -1,14 +1,44 @@
 """End-to-end: `semarflow demo` on a shortened sample bag (the code path of `make demo`)."""
 
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
+from semarflow_core import metrics
 from semarflow_core.checkpoint import save_checkpoint
 from semarflow_core.model import ModelConfig, build_model
+
+
+def _flows(mcap: Path, topic: str) -> dict[int, np.ndarray]:
+    """Header stamp (ns) -> H x W x 2 float32 of every 32FC2 message on `topic`."""
+    out = {}
+    with open(mcap, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=[topic]):
+            assert channel.topic == topic and msg.encoding == "32FC2"
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            out[stamp] = np.frombuffer(bytes(msg.data), np.float32).reshape(
+                msg.height, msg.width, 2)
+    return out
+
+
+def _expected_accuracy(mcap: Path) -> tuple[float, float]:
+    """EPE / Fl of the output bag's flow against its ground truth, computed here."""
+    pred, gt = _flows(mcap, "/semarflow/flow"), _flows(mcap, "/ground_truth/flow")
+    assert len(pred) == 2 and set(pred) <= set(gt)
+    evals = []
+    for stamp, flow in pred.items():
+        valid = np.isfinite(gt[stamp]).all(axis=-1)
+        evals.append(metrics.evaluate_pair(flow, np.where(valid[..., None], gt[stamp], 0.0),
+                                           valid))
+    summary = metrics.aggregate(evals)
+    return summary["EPE_all"], summary["Fl_all"]
 
 
 def test_demo_writes_bag_previews_and_reports_accuracy(tmp_path):
@@ -23,7 +53,13 @@ def test_demo_writes_bag_previews_and_reports_accuracy(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "rendering the sample bag" in proc.stdout
     assert "pairs processed: 2" in proc.stdout
-    assert "EPE" in proc.stdout and "Fl" in proc.stdout and "pairs/s" in proc.stdout
+    fps = re.search(r"throughput:\s+([0-9.]+) frame pairs/s on cpu \((\w+) (\w+)\)",
+                    proc.stdout)
+    assert fps and float(fps.group(1)) > 0, proc.stdout
+    assert fps.group(2) in ("torch", "openvino") and fps.group(3) in ("fp32", "bf16")
+    acc = re.search(r"accuracy:\s+EPE ([0-9.]+) px, Fl ([0-9.]+) % against the ground truth",
+                    proc.stdout)
+    assert acc, proc.stdout
 
     mcaps = list((out / "demo").glob("*.mcap"))
     assert len(mcaps) == 1
@@ -36,6 +72,10 @@ def test_demo_writes_bag_previews_and_reports_accuracy(tmp_path):
     assert counts["/semarflow/motion_boundary"] == 2
     assert counts["/camera/image_raw"] == 3  # inputs copied
     assert counts["/ground_truth/flow"] >= 2
+    # the printed accuracy is the output bag's flow scored against the bag's ground truth
+    epe, fl = _expected_accuracy(mcaps[0])
+    assert abs(float(acc.group(1)) - epe) <= 0.006 and abs(float(acc.group(2)) - fl) <= 0.006
+    assert epe > 0.01  # a random-init model does not match the ground truth
 
     png = cv2.imread(str(out / "demo_preview.png"))
     assert png is not None and png.shape[1] == 5 * 416  # five half-size tiles per row

@@ -2,8 +2,9 @@
 
 Code blocks of README.md and docs/*.md are scanned for lines that start with
 `semarflow`, `flow_node`, `python benchmarks/...` or `ros2 run semarflow_ros ...`; each
-command is run with `--help` and must exit 0 and print a usage line. Options the docs
-show must be options the command accepts.
+command is run with `--help` and must exit 0 and print its own usage line. Options the
+docs show must be options the command accepts, every `semarflow` subcommand must be shown
+at least once, and a subcommand the docs show must exist.
 """
 
 import re
@@ -25,7 +26,7 @@ def _code_lines() -> list[tuple[str, str]]:
                 in_block = not in_block
                 continue
             text = line.split("#", 1)[0].strip().rstrip("\\").strip()
-            if in_block and re.match(r"^(semarflow|flow_node|ros2 run semarflow_ros|"
+            if in_block and re.match(r"^(semarflow(?=\s|$)|flow_node|ros2 run semarflow_ros|"
                                      r"python benchmarks/)", text):
                 found.append((doc.name, text))
     return found
@@ -51,8 +52,24 @@ def _argv(text: str) -> tuple[list[str], list[str]]:
     return cmd, options
 
 
-def test_docs_show_commands():
-    assert len(_code_lines()) >= 5
+def _subcommand(text: str) -> str | None:
+    """The `semarflow` subcommand a documented line runs (None for other programs)."""
+    words = shlex.split(text)
+    if words[:3] == ["ros2", "run", "semarflow_ros"]:
+        words = words[3:]
+    return words[1] if words[0] == "semarflow" and len(words) > 1 else None
+
+
+def test_docs_show_every_subcommand_and_only_real_ones():
+    from semarflow_ros.cli import COMMANDS
+
+    shown = {_subcommand(text): doc for doc, text in _code_lines()}
+    shown.pop(None, None)
+    unknown = {name: doc for name, doc in shown.items() if name not in COMMANDS}
+    assert not unknown, f"docs show subcommands that do not exist: {unknown}"
+    assert set(COMMANDS) <= set(shown), f"never shown: {sorted(set(COMMANDS) - set(shown))}"
+    readme = [text for doc, text in _code_lines() if doc == "README.md"]
+    assert any(text.startswith("semarflow infer ") for text in readme)
 
 
 def test_each_documented_command_runs_with_help():
@@ -64,7 +81,11 @@ def test_each_documented_command_runs_with_help():
             proc = subprocess.run([*cmd, "--help"], capture_output=True, text=True, timeout=120,
                                   cwd=REPO)
             assert proc.returncode == 0, f"{doc}: `{text}` --help failed:\n{proc.stderr}"
-            assert "usage" in proc.stdout.lower(), f"{doc}: `{text}` printed no usage"
+            usage = proc.stdout.lower()
+            assert "usage" in usage, f"{doc}: `{text}` printed no usage"
+            sub = _subcommand(text)
+            if sub is not None:  # its own usage, not the top-level help
+                assert f"usage: semarflow {sub}" in usage, f"{doc}: `{text}`: not a subcommand"
             helps[key] = proc.stdout
         if "flow_node" in cmd[-1]:
             continue  # node options are ROS parameters (--ros-args -p), documented separately
