@@ -7,10 +7,14 @@ sends small maps (the coarse pyramid levels) to a slow fallback kernel, which is
 slow with channels-last memory. The conv stays registered under the same name, so
 state-dict keys do not change.
 Falls back to the unfused computation when oneDNN's pointwise op is unavailable, the
-input is not on the CPU, or gradients are needed.
+input is not on the CPU, gradients are needed, or the input is bf16 on a CPU whose oneDNN
+has no bf16 convolution (it needs AVX512-BW/VL/DQ or AVX-NE-CONVERT; plain PyTorch
+convolution still runs bf16 there).
 """
 
 from __future__ import annotations
+
+from functools import cache
 
 import torch
 import torch.nn.functional as F
@@ -26,6 +30,19 @@ def fused_op_available() -> bool:
         return False
 
 
+@cache
+def fused_bf16_available() -> bool:
+    """True when oneDNN on this CPU runs bf16 convolutions (else its fused op raises)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def _fusable_dtype(dtype: torch.dtype) -> bool:
+    return dtype == torch.float32 or (dtype == torch.bfloat16 and fused_bf16_available())
+
+
 class FusedConvLeakyReLU(nn.Module):
     """Same parameters and output as `Sequential(conv, LeakyReLU(slope))` (or the bare conv
     when `slope` is None), in one oneDNN kernel."""
@@ -38,7 +55,7 @@ class FusedConvLeakyReLU(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         conv: nn.Conv2d = getattr(self, "0")
         if x.device.type == "cpu" and not torch.is_grad_enabled() and \
-                x.dtype in (torch.float32, torch.bfloat16) and x.dtype == conv.weight.dtype:
+                _fusable_dtype(x.dtype) and x.dtype == conv.weight.dtype:
             attr, scalars = ("none", []) if self.slope is None else ("leaky_relu", [self.slope])
             return torch.ops.mkldnn._convolution_pointwise(
                 x, conv.weight, conv.bias, list(conv.padding), list(conv.stride),
