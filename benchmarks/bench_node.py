@@ -13,7 +13,14 @@ process while the node is idle (so both see the same machine load) and reports
 overhead = node latency / bare estimator - 1, and the node's own overhead
 (latency / its inference time - 1), which shared-machine noise affects least.
 
+With `--burst S` it then publishes frames for S seconds at ten times the rate the node
+processes them and reports what a burst costs (measured here, not asserted in the tests):
+input and output rates, pairs dropped as busy, the node's resident memory before and
+after, and the round-trip latency of the first and the last third of the flows (flat
+when the node drops stale pairs instead of queueing them).
+
     python benchmarks/bench_node.py --pairs 10 --sizes 832x256,1242x375
+    python benchmarks/bench_node.py --pairs 4 --sizes 160x96 --network 64x128 --burst 3
 """
 
 from __future__ import annotations
@@ -44,8 +51,52 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--precision", default="auto", help="precision of node and estimator")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads of node and bare estimator (1: steadiest on a shared CPU)")
+    p.add_argument("--burst", type=float, default=0.0, metavar="S",
+                   help="after the timed pairs, a burst of S seconds at 10x the node's rate")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p.parse_args(argv)
+
+
+def burst(harness, node_pid: int, frames, seconds: float, period_s: float, stamp: int,
+          make_msg, mono8_to_fields, rgb_to_fields, stamp_of) -> dict:
+    """Publish frames every `period_s` for `seconds`; rates, drops, memory, latency."""
+    import numpy as np
+    import psutil
+
+    proc = psutil.Process(node_pid)
+    msgs = [(make_msg(mono8_to_fields(lab), 0), make_msg(rgb_to_fields(rgb), 0))
+            for rgb, lab in frames]
+    before = harness.status("", after=time.monotonic(), timeout=5)[2]
+    rss0 = proc.memory_info().rss
+    sent: dict[int, float] = {}
+    t_end, k, next_send = time.monotonic() + seconds, 0, time.perf_counter()
+    while time.monotonic() < t_end:
+        sem, img = msgs[k % 2]
+        stamp += 1_000_000
+        for m in (sem, img):
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        harness.publish("/semantic", sem)
+        sent[stamp] = harness.publish("/image", img)
+        k += 1
+        next_send += period_s
+        time.sleep(max(0.0, next_send - time.perf_counter()))
+    time.sleep(1.0)
+    rss1 = proc.memory_info().rss
+    with harness.lock:
+        lat = [(recv - sent[stamp_of(m)]) * 1e3 for recv, m in harness.received["/flow"]
+               if stamp_of(m) in sent]
+    after = harness.status("", after=time.monotonic(), timeout=5)[2]
+    third = max(len(lat) // 3, 1)
+    return {
+        "burst_s": seconds, "pairs_in_per_s": round(len(sent) / seconds, 1),
+        "flows_out_per_s": round(len(lat) / seconds, 1),
+        "dropped_busy": int(after["dropped_busy"]) - int(before["dropped_busy"]),
+        "rss_before_mib": round(rss0 / 2**20), "rss_after_mib": round(rss1 / 2**20),
+        "latency_first_third_ms": round(float(np.median(lat[:third])), 1) if lat else None,
+        "latency_last_third_ms": round(float(np.median(lat[-third:])), 1) if lat else None,
+        "latency_max_ms": round(max(lat), 1) if lat else None,
+        "pending_images": int(after["pending_images"]),
+    }
 
 
 def main(argv=None) -> int:
@@ -128,6 +179,10 @@ def main(argv=None) -> int:
                     trips.append((got - t0) * 1e3)
                     bare.append(bare_ms)
             st = harness.status("", after=time.monotonic(), timeout=5)[2]
+            if args.burst > 0:
+                period = min(float(st["latency_mean_ms"]) / 1e3 / 10.0, 0.1)
+                burst_res = burst(harness, node.pid, frames, args.burst, period, stamp,
+                                  make_msg, mono8_to_fields, rgb_to_fields, stamp_of)
         finally:
             harness.close()
             node.terminate()
@@ -147,6 +202,8 @@ def main(argv=None) -> int:
             "overhead_vs_node_inference_pct": round(
                 100.0 * (lat_ms / float(st["inference_mean_ms"]) - 1.0), 1),
         }
+        if args.burst > 0:
+            res["burst"] = burst_res
         results.append(res)
         if not args.json:
             print(f"{res['input']:>9} -> net {res['network']} ({res['engine']} "
@@ -154,6 +211,8 @@ def main(argv=None) -> int:
                   f"{res['bare_estimator_ms']:.1f} ms | node latency {res['node_latency_ms']:.1f}"
                   f" ms (inference inside {res['node_inference_ms']:.1f} ms) | round trip "
                   f"{res['round_trip_ms']:.1f} ms | overhead {res['overhead_pct']:+.1f} %")
+            if args.burst > 0:
+                print("  burst: " + ", ".join(f"{k} {v}" for k, v in res["burst"].items()))
     if args.json:
         print(json.dumps(results))
     return 0

@@ -186,7 +186,7 @@ class Harness:
             time.sleep(0.1)
         return False
 
-    def output(self, topic: str, stamp_ns: int, timeout: float = 10.0) -> Image | None:
+    def output(self, topic: str, stamp_ns: int, timeout: float = 30.0) -> Image | None:
         """The message of `topic` with header stamp `stamp_ns` (waits for it)."""
         def find():
             for _, m in self.received[topic]:
