@@ -127,6 +127,18 @@ def test_auto_precision_follows_the_cpu_flags(monkeypatch, flags, want):
     assert engines.resolve_precision("auto", "torch", "cuda") == "fp16"
 
 
+def test_explicit_bf16_warns_where_the_cpu_has_no_native_bf16(monkeypatch, caplog):
+    monkeypatch.setattr(engines, "cpu_flags", lambda: frozenset({"avx2", "fma"}))
+    with caplog.at_level("WARNING", logger="semarflow_core.engines"):
+        assert engines.resolve_precision("bf16", "torch", "cpu") == "bf16"
+    assert "emulated" in caplog.text and "AMX" in caplog.text
+    caplog.clear()
+    monkeypatch.setattr(engines, "cpu_flags", lambda: frozenset({"avx512f", "amx_bf16"}))
+    with caplog.at_level("WARNING", logger="semarflow_core.engines"):
+        assert engines.resolve_precision("bf16", "torch", "cpu") == "bf16"
+    assert caplog.text == ""
+
+
 def test_auto_engine_and_defaults(cached, monkeypatch):
     assert engines.resolve_engine("auto", "cpu") == "openvino"
     assert engines.resolve_engine("auto", "cuda") == "torch"

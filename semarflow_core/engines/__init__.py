@@ -13,10 +13,13 @@ fp32 on other CPUs, fp16 on CUDA.
 from __future__ import annotations
 
 import importlib.util
+import logging
 import re
 
 from semarflow_core.cpu_features import BF16_FLAGS, cpu_flags
 from semarflow_core.errors import InputError
+
+log = logging.getLogger(__name__)
 
 ENGINES = ("auto", "torch", "onnxruntime", "openvino")
 PRECISIONS = ("auto", "fp32", "bf16", "fp16")
@@ -89,4 +92,10 @@ def resolve_precision(precision: str, engine: str, device: str) -> str:
     if precision not in supported:
         raise InputError(f"engine {engine} on {kind} runs {' or '.join(supported)} only, "
                          f"not {precision}")
+    if precision == "bf16" and kind == "cpu" and not cpu_has_native_bf16():
+        # measured on an AVX2-only EPYC (docs/results.md): torch bf16 8x slower than fp32,
+        # OpenVINO runs fp32 whatever the hint
+        log.warning("bf16 on a CPU without AMX or AVX512-BF16: %s", {
+            "torch": "emulated, several times slower than fp32 (precision auto picks fp32)",
+            "openvino": "OpenVINO computes in fp32 here"}.get(engine, "emulated"))
     return precision
