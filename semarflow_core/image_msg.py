@@ -39,10 +39,6 @@ IMAGE_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 LABEL_ENCODINGS = ("mono8", "8UC1", "mono16", "16UC1")
 FLOW_ENCODING = "32FC2"
 
-# Largest valid label value per format (255 = ignore is always allowed).
-LABEL_MAX = {"trainid": 18, "labelid": 33}
-IGNORE_LABEL = 255
-
 _NATIVE_BIG = sys.byteorder == "big"
 
 

@@ -8,20 +8,16 @@ descriptor (range, read-only flag, description) and validates values with `check
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from typing import Any
 
 from semarflow_core.boundaries import BoundarySettings
+from semarflow_core.engines import DEVICE_HELP, ENGINES, PRECISIONS, check_device
 from semarflow_core.errors import InputError
-from semarflow_core.labels import resolve_classes
+from semarflow_core.labels import LABEL_FORMATS, resolve_classes
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
-DEVICE_RE = re.compile(r"^(auto|cpu|cuda|cuda:\d+)$")
-# = semarflow_core.engines.PRECISIONS / ENGINES (not imported here: they import torch)
-PRECISIONS = ("auto", "fp32", "bf16", "fp16")
-ENGINES = ("auto", "torch", "onnxruntime", "openvino")
-SEMANTIC_FORMATS = ("trainid", "labelid")
+SEMANTIC_FORMATS = LABEL_FORMATS
 RELIABILITIES = ("best_effort", "reliable")
 TRANSPORTS = ("raw", "compressed")  # image_transport names (docs/node.md)
 
@@ -126,8 +122,11 @@ def check(name: str, value: Any) -> str | None:
         return f"{name} must be a multiple of {spec.step}, got {value!r}"
     if spec.choices and value not in spec.choices:
         return f"{name} must be one of {', '.join(spec.choices)}; got {value!r}"
-    if name == "device" and not DEVICE_RE.match(value):
-        return f"device must be auto, cpu, cuda or cuda:N; got {value!r}"
+    if name == "device":
+        try:
+            check_device(value)
+        except InputError:
+            return f"device must be {DEVICE_HELP}; got {value!r}"
     if name == "boundary_classes":
         if isinstance(value, str) or not all(isinstance(v, str) for v in value):
             return f"boundary_classes must be a list of strings, got {value!r}"

@@ -162,10 +162,9 @@ def test_yaml_holds_exactly_the_declared_defaults_and_launch_file_compiles():
 
 
 def test_parameter_checks():
-    from semarflow_core import estimator
-
-    assert node_params.ENGINES == estimator.ENGINES
     assert node_params.check_all(node_params.DEFAULTS) == []
+    for device in ("auto", "cpu", "cuda", "cuda:1"):
+        assert node_params.check("device", device) is None, device
     bad = {"input_width": 100, "device": "tpu", "precision": "int8", "queue_size": 0,
            "boundary_relative": float("nan"), "publish_color": 1, "boundary_classes": ["x"],
            "max_frame_gap": 0.0, "semantic_format": "ade", "engine": "tensorrt"}
