@@ -296,6 +296,11 @@ def replay_bag(
                    max_frame_gap_s=max_frame_gap_s)
     if max_frame_gap_s <= 0:
         raise BagError(f"--max-frame-gap must be > 0 seconds, got {max_frame_gap_s}")
+    if estimator is not None and getattr(estimator, "label_format", "trainid") != "trainid":
+        # labels become trainIds when decoded (semarflow_core.pipeline): a labelId
+        # estimator would convert them a second time
+        raise BagError("replay_bag needs an estimator taking trainIds (label_format "
+                       "'trainid'); give the bag's label format as semantic_format")
     summary = ReplaySummary(str(in_bag), str(out_bag))
     skipped: Counter[str] = Counter()
     post_skipped: Counter[str] = Counter()  # counted on the output thread

@@ -148,6 +148,10 @@ def test_replay_window_and_cli_errors(tmp_path: Path, capsys) -> None:
         replay_bag(src, tmp_path / "w", estimator=OracleEstimator(), progress=False)
     with pytest.raises(BagError, match=r"topic /nope not in bag .*/camera/image_raw"):
         replay_bag(src, tmp_path / "x", estimator=OracleEstimator(), image_topic="/nope")
+    labelid_est = OracleEstimator()
+    labelid_est.label_format = "labelid"  # labels are trainIds once decoded: refused
+    with pytest.raises(BagError, match="estimator taking trainIds"):
+        replay_bag(src, tmp_path / "x", estimator=labelid_est, semantic_format="labelid")
     assert not (tmp_path / "x").exists()
     # CLI: one line, exit 2, no traceback, no output left behind
     assert main(["replay", str(tmp_path / "missing"), str(tmp_path / "y")]) == 2
