@@ -7,18 +7,22 @@ Cityscapes trainId, and the flow between frames follows from the known rigid mot
 
 Public API::
 
-    render_pair(seed, size=(256, 832), noise=True, domain=None) -> dict   # pair + truth
-    render_sequence(seed, length, size, noise=False, with_flow=False) -> iterator of frames
+    render_pair(seed, size=(256, 832), noise=True, domain=None, generator=1) -> dict
+    render_sequence(seed, length, size, noise=False, with_flow=False, generator=1) -> frames
     training_pairs(first_seed=0, size, noise=True) -> endless iterator of pairs
     write_benchmark(root, seeds, size), write_sequences(root, seeds, length, size)
     SYNTH_VAL  (200 pairs, seeds 1_000_000..1_000_199, 256 x 832, no noise)
     split_pairs("synth-val") -> iterator of its pairs, in memory
 
+`generator=2` (GENERATOR_VERSION_2) adds realism to the same streets (layout_v2,
+textures_v2; docs/training.md "Generator version 2"); 1 (GENERATOR_VERSION) is the default.
 See docs/synthetic_scenes.md for the scene model and the ground-truth definition.
 """
 
 from .api import (
     GENERATOR_VERSION,
+    GENERATOR_VERSION_2,
+    GENERATORS,
     MAX_SEQUENCE_FRAMES,
     RESERVED_SEEDS,
     SPLITS,
@@ -26,6 +30,7 @@ from .api import (
     T0_NS,
     SynthSplit,
     check_training_seeds,
+    generator_name,
     render_pair,
     render_sequence,
     split_pairs,
@@ -37,10 +42,10 @@ from .layout import generate_scene
 from .writers import staged_output, write_benchmark, write_sequences
 
 __all__ = [
-    "CAMERA_HEIGHT", "GENERATOR_VERSION", "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS",
-    "SYNTH_VAL", "T0_NS",
+    "CAMERA_HEIGHT", "GENERATORS", "GENERATOR_VERSION", "GENERATOR_VERSION_2",
+    "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS", "SYNTH_VAL", "T0_NS",
     "CameraPose", "CaptureDomain", "Intrinsics", "SynthSplit", "check_training_seeds",
-    "generate_scene",
+    "generate_scene", "generator_name",
     "render_pair", "render_sequence", "split_pairs", "staged_output", "training_pairs",
     "write_benchmark", "write_sequences",
 ]

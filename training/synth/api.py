@@ -16,7 +16,9 @@ from .layout import generate_scene
 from .render import flow_between, render_frame, to_uint8
 from .scene import FRAME_DT, Scene
 
-GENERATOR_VERSION = "semarflow-synth-1"
+GENERATOR_VERSION = "semarflow-synth-1"  # generator 1: the training cache and synth-val
+GENERATOR_VERSION_2 = "semarflow-synth-2"  # generator 2: more realism (layout_v2, textures_v2)
+GENERATORS = {1: GENERATOR_VERSION, 2: GENERATOR_VERSION_2}
 T0_NS = 1_700_000_000_000_000_000  # stamp of frame 0 in sequences and bags
 MAX_SEQUENCE_FRAMES = 100  # 10 s: at 20 m/s the camera stays inside the generated street
 
@@ -63,6 +65,13 @@ def check_training_seeds(seeds: range | list[int]) -> None:
             "for training data")
 
 
+def generator_name(generator: int = 1) -> str:
+    """The version name of generator 1 or 2 (the cache directory and meta.json use it)."""
+    if isinstance(generator, bool) or generator not in GENERATORS:
+        raise InputError(f"generator must be 1 or 2, got {generator!r}")
+    return GENERATORS[generator]
+
+
 def check_size(size: tuple[int, int]) -> tuple[int, int]:
     h, w = int(size[0]), int(size[1])
     if h < 16 or w < 16 or h > 4096 or w > 4096:
@@ -85,7 +94,8 @@ def _sensor(seed: int, n: int, noise: bool) -> list[tuple[float, float, np.rando
 
 def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = True,
                 scene: Scene | None = None, t0: float = 0.0,
-                supersample: bool = True, domain: CaptureDomain | None = None) -> dict:
+                supersample: bool = True, domain: CaptureDomain | None = None,
+                generator: int = 1) -> dict:
     """One frame pair (t0 -> t0 + 0.1 s) of the scene of `seed`, with exact ground truth.
 
     Returns image1, image2 (H x W x 3 uint8 RGB), sem1, sem2 (H x W uint8 trainIds),
@@ -93,11 +103,13 @@ def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = Tru
     valid_noc (H x W bool), obj_map (H x W uint8, > 0 = moving object) and meta (dict).
     `noise` adds an exposure change and Gaussian sensor noise (training); `scene`
     overrides the generated scene (tests build special cases); `domain` changes camera
-    and light (training.synth.domain; None = the default capture, unchanged output)."""
+    and light (training.synth.domain; None = the default capture, unchanged output);
+    `generator` 1 (default, GENERATOR_VERSION) or 2 (GENERATOR_VERSION_2) builds the scene."""
     h, w = check_size(size)
+    generator_name(generator)
     dom = domain if domain is not None and not domain.is_default else None
     k = Intrinsics.kitti_like(h, w) if dom is None else dom.intrinsics(h, w)
-    scn = generate_scene(seed) if scene is None else scene
+    scn = generate_scene(seed, generator) if scene is None else scene
     if dom is not None:
         scn = dom.apply_scene(scn)
     f1 = render_frame(scn, t0, k, supersample)
@@ -116,6 +128,8 @@ def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = Tru
                  "moving_objects": int(sum(o.motion.moving for o in scn.objects)),
                  "exposure_gain": [g1, g2], "noise_sigma": [s1, s2]},
     }
+    if scn.version != 1:
+        out["meta"]["generator"] = generator_name(scn.version)
     if dom is not None:
         out["meta"]["domain"] = dom.to_dict()
     return out
@@ -124,19 +138,20 @@ def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = Tru
 def render_sequence(seed: int, length: int, size: tuple[int, int] = (256, 832),
                     noise: bool = False, with_flow: bool = False,
                     scene: Scene | None = None,
-                    domain: CaptureDomain | None = None) -> Iterator[dict]:
+                    domain: CaptureDomain | None = None, generator: int = 1) -> Iterator[dict]:
     """Frames 0..length-1 (10 Hz) of the scene of `seed`.
 
     Yields dicts with index, stamp_ns, image (uint8 RGB), semantic (uint8 trainIds) and,
     with `with_flow`, for frames > 0: flow (previous -> current, float32), valid_occ,
-    valid_noc, obj_map. `domain` as in `render_pair`."""
+    valid_noc, obj_map. `domain` and `generator` as in `render_pair`."""
     if not 1 <= length <= MAX_SEQUENCE_FRAMES:
         raise InputError(f"sequence length must be 1..{MAX_SEQUENCE_FRAMES} frames (the "
                          f"generated street is ~260 m long), got {length}")
     h, w = check_size(size)
+    generator_name(generator)
     dom = domain if domain is not None and not domain.is_default else None
     k = Intrinsics.kitti_like(h, w) if dom is None else dom.intrinsics(h, w)
-    scn = generate_scene(seed) if scene is None else scene
+    scn = generate_scene(seed, generator) if scene is None else scene
     if dom is not None:
         scn = dom.apply_scene(scn)
     sensor = _sensor(seed, length, noise)
@@ -157,12 +172,13 @@ def render_sequence(seed: int, length: int, size: tuple[int, int] = (256, 832),
 
 
 def training_pairs(first_seed: int = 0, size: tuple[int, int] = (256, 832),
-                   noise: bool = True) -> Iterator[dict]:
+                   noise: bool = True, generator: int = 1) -> Iterator[dict]:
     """Endless stream of independent training pairs (seeds first_seed, first_seed + 1, ...),
     never touching the reserved evaluation seeds."""
+    generator_name(generator)
     seed = first_seed
     while True:
         if seed in RESERVED_SEEDS:
             seed = RESERVED_SEEDS.stop
-        yield render_pair(seed, size, noise)
+        yield render_pair(seed, size, noise, generator=generator)
         seed += 1

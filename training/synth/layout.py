@@ -124,10 +124,17 @@ def tree(rng: np.random.Generator, x: float, y: float) -> list[Prim]:
                  casts_shadow=True)]
 
 
-def generate_scene(seed: int) -> sc.Scene:
-    """The street scene of `seed` (a non-negative integer; deterministic)."""
+def generate_scene(seed: int, generator: int = 1) -> sc.Scene:
+    """The street scene of `seed` (a non-negative integer; deterministic) as `generator`
+    1 or 2 builds it (2 = the street of 1 with `layout_v2.enrich`'s additions)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"scene seed must be a non-negative integer, got {seed!r}")
+    if generator not in (1, 2) or isinstance(generator, bool):
+        raise InputError(f"generator must be 1 or 2, got {generator!r}")
+    if generator == 2:
+        from .layout_v2 import enrich
+
+        return enrich(generate_scene(seed, 1), int(seed))
     rng = np.random.Generator(np.random.PCG64(int(seed)))
     static: list[Prim] = []
     objects: list[SceneObject] = []

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import scene as sc
 from . import textures as tx
+from . import textures_v2 as tx2
 from .camera import CameraPose, Intrinsics
 from .raycast import NEAR, Hits, cast_grid, cast_points, world_dirs
 
@@ -115,8 +116,9 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     rgb = np.empty((n, 3), F32)
     sem = np.full(n, SKY_TRAIN_ID, np.uint8)
     sky = hits.pid < 0
+    v2 = scene.version == 2
     if sky.any():
-        rgb[sky] = tx.sky(dx[sky], dy[sky], dz[sky], scene)
+        rgb[sky] = (tx2.sky if v2 else tx.sky)(dx[sky], dy[sky], dz[sky], scene)
     hi = np.flatnonzero(~sky)
     if hi.size == 0:
         return rgb, sem
@@ -159,25 +161,42 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     hsem = table.train_id[pid].copy()
     samples = {"a": a, "b": b, "fa": fa, "fb": fb, "lx": lx, "ly": ly, "lz": lz, "face": face,
                "wx": wx, "wy": wy, "hx": hx, "hy": hy, "hz": hz}
+    lib = tx2 if v2 else tx
     for m in np.flatnonzero(np.bincount(mat, minlength=sc.NUM_MATERIALS)):
         sel = np.flatnonzero(mat == m)
         surf = tx.Surf(sel, pid[sel], samples, table)
         if m == sc.M_GROUND:
-            alb[sel], hsem[sel] = tx.ground(surf, scene.ground)
+            alb[sel], hsem[sel] = lib.ground(surf, scene.ground)
         else:
-            alb[sel] = tx.MATERIALS[int(m)](surf)
+            alb[sel] = lib.MATERIALS[int(m)](surf)
     sx_, sy_, sz_ = (float(c) for c in scene.sun)
     norm = math.sqrt(sx_ * sx_ + sy_ * sy_ + sz_ * sz_)
     sun = np.array([sx_ / norm, sy_ / norm, sz_ / norm])
     diffuse = np.maximum(nwx * F32(sun[0]) + nwy * F32(sun[1]) + nwz * F32(sun[2]), 0.0)
-    recv = np.flatnonzero((diffuse > 0) & ((mat == sc.M_GROUND) | (
-        (mat == sc.M_SIDEWALK) & (face == 4))))
+    receivers = (mat == sc.M_GROUND) | ((mat == sc.M_SIDEWALK) & (face == 4))
+    if v2:  # facades and walls receive shadows too
+        receivers |= (mat == sc.M_BUILDING) | (mat == sc.M_WALL)
+    recv = np.flatnonzero((diffuse > 0) & receivers)
     if recv.size:
-        shadow = _shadowed(table, wx[recv], wy[recv], wz[recv] + F32(1e-3), sun)
+        lift = F32(1e-3) if not v2 else F32(0.0)
+        rx_, ry_, rz_ = wx[recv], wy[recv], wz[recv] + lift
+        if v2:  # start the shadow ray just off the surface, along its normal
+            off = F32(2e-3)
+            rx_, ry_, rz_ = rx_ + off * nwx[recv], ry_ + off * nwy[recv], rz_ + off * nwz[recv]
+        shadow = _shadowed(table, rx_, ry_, rz_, sun)
         diffuse[recv[shadow]] = 0.0
     amb = F32(scene.ambient)
-    light = amb * (F32(0.8) + F32(0.2) * nwz) + (F32(1.0) - amb) * F32(1.2) * diffuse
-    alb *= light[:, None]
+    if not v2:
+        light = amb * (F32(0.8) + F32(0.2) * nwz) + (F32(1.0) - amb) * F32(1.2) * diffuse
+        alb *= light[:, None]
+    else:
+        sky_l, sun_l = np.asarray(scene.sky_light, F32), np.asarray(scene.sun_color, F32)
+        alb *= ((amb * (F32(0.8) + F32(0.2) * nwz))[:, None] * sky_l[None]
+                + ((F32(1.0) - amb) * F32(1.2) * diffuse)[:, None] * sun_l[None])
+        if scene.haze_dist > 0:  # aerial perspective: towards the horizon colour with depth
+            hz = (t / (t + F32(scene.haze_dist)))[:, None]
+            hor = np.asarray(scene.sky_horizon, F32)[None]
+            alb = alb + (hor - alb) * hz
     rgb[hi] = alb
     sem[hi] = hsem
     return rgb, sem

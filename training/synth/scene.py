@@ -9,6 +9,7 @@ makes the ground-truth flow exact. Object 0 is the static world (ground, buildin
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -98,6 +99,14 @@ class EgoMotion:
     pitch_freq: float = 1.0
     pitch_phase: float = 0.0
     height: float = CAMERA_HEIGHT
+    # generator 2 only (0 = none, the pose is then exactly that of generator 1): roll
+    # oscillation (amplitude rad, Hz, phase) and vertical bounce of the camera (m, Hz, phase)
+    roll_amp: float = 0.0
+    roll_freq: float = 1.0
+    roll_phase: float = 0.0
+    bounce_amp: float = 0.0
+    bounce_freq: float = 1.0
+    bounce_phase: float = 0.0
 
     def pose(self, t: float) -> CameraPose:
         # heading angle yaw measured from +y; the direction of travel is (-sin yaw, cos yaw)
@@ -105,7 +114,13 @@ class EgoMotion:
         x, y, heading = m.pose(t)
         pitch = self.pitch0 + self.pitch_amp * math.sin(
             2.0 * math.pi * self.pitch_freq * t + self.pitch_phase)
-        return CameraPose(x, y, self.height, yaw=heading - math.pi / 2, pitch=pitch)
+        roll, z = 0.0, self.height
+        if self.roll_amp:
+            roll = self.roll_amp * math.sin(2.0 * math.pi * self.roll_freq * t + self.roll_phase)
+        if self.bounce_amp:
+            z = z + self.bounce_amp * math.sin(
+                2.0 * math.pi * self.bounce_freq * t + self.bounce_phase)
+        return CameraPose(x, y, z, yaw=heading - math.pi / 2, pitch=pitch, roll=roll)
 
 
 @dataclass
@@ -148,13 +163,19 @@ class Scene:
     sky_horizon: tuple[float, float, float] = (0.80, 0.85, 0.90)
     cloudiness: float = 0.5
     seed: int = 0
+    # generator version (1 or 2): which textures, sky and light model render the scene
+    version: int = 1
+    # generator 2 light: sun and sky-light colours (linear RGB gains) and the distance (m)
+    # at which aerial haze reaches half strength (0 = no haze)
+    sun_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    sky_light: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    haze_dist: float = 0.0
 
     def frozen(self) -> Scene:
         """The same scene with every object standing still (the ego camera still moves)."""
         objs = [SceneObject(o.kind, o.prims, Motion(*o.motion.pose(0.0)))
                 for o in self.objects]
-        return Scene(objs, self.ground, self.ego, self.sun, self.ambient, self.sky_seed,
-                     self.sky_top, self.sky_horizon, self.cloudiness, self.seed)
+        return dataclasses.replace(self, objects=objs)
 
     def table(self, t: float) -> PrimTable:
         return PrimTable.build(self, t)

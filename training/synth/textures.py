@@ -214,6 +214,26 @@ def is_road(x: np.ndarray, y: np.ndarray, g: sc.GroundLayout) -> np.ndarray:
     return road
 
 
+def ground_paint(x: np.ndarray, y: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                 g: sc.GroundLayout) -> np.ndarray:
+    """Coverage (0..1) of the road markings at road points (x, y) with footprints (fx, fy):
+    lane lines (dashed or solid), edge lines, the zebra crossing."""
+    paint = np.zeros(x.shape, F32)
+    for xl, dashed in zip(g.lane_lines, g.dashed, strict=True):
+        line = band(x, xl - 0.075, xl + 0.075, fx)
+        if dashed:
+            line = line * pulse(y, 9.0, 3.0, fy)
+        paint = np.maximum(paint, line)
+    for xe in (g.road_left + 0.25, g.road_right - 0.25):
+        paint = np.maximum(paint, band(x, xe - 0.08, xe + 0.08, fx))
+    if g.has_crossing:
+        paint = paint * (F32(1.0) - band(y, g.cross_y0, g.cross_y1, fy))
+        if g.zebra:
+            z = band(y, g.cross_y0 - 4.0, g.cross_y0 - 1.0, fy) * pulse(x, 1.0, 0.5, fx)
+            paint = np.maximum(paint, z * band(x, g.road_left, g.road_right, fx))
+    return paint
+
+
 def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
     """Road (asphalt, lane markings, zebra) or terrain; returns albedo and trainIds."""
     road = is_road(s.wx, s.wy, g)
@@ -227,20 +247,7 @@ def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
         grain = fbm2(x, y, seed + 7, f, 6.0, 2)
         patch = np.clip((fbm2(x, y, seed + 13, f, 0.08, 1) + F32(0.05)) * F32(8.0), 0.0, 1.0)
         shade = F32(1.0) + F32(0.35) * n1 + F32(0.25) * grain - F32(0.15) * patch
-        paint = np.zeros(x.shape, F32)
-        for xl, dashed in zip(g.lane_lines, g.dashed, strict=True):
-            line = band(x, xl - 0.075, xl + 0.075, fx)
-            if dashed:
-                line = line * pulse(y, 9.0, 3.0, fy)
-            paint = np.maximum(paint, line)
-        for xe in (g.road_left + 0.25, g.road_right - 0.25):
-            paint = np.maximum(paint, band(x, xe - 0.08, xe + 0.08, fx))
-        if g.has_crossing:
-            paint = paint * (F32(1.0) - band(y, g.cross_y0, g.cross_y1, fy))
-            if g.zebra:
-                z = band(y, g.cross_y0 - 4.0, g.cross_y0 - 1.0, fy) * pulse(x, 1.0, 0.5, fx)
-                paint = np.maximum(paint, z * band(x, g.road_left, g.road_right, fx))
-        paint = paint * (F32(0.9) + F32(0.3) * grain)
+        paint = ground_paint(x, y, fx, fy, g) * (F32(0.9) + F32(0.3) * grain)
         asphalt = np.asarray(g.asphalt, F32)[None] * shade[:, None]
         alb[ri] = mix(asphalt, _grey(np.full(x.shape, 0.82, F32)), paint)
     if ti.size:

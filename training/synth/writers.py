@@ -27,9 +27,9 @@ from semarflow_core.fileutil import atomic_write
 from semarflow_core.flow_io import write_kitti_png
 
 from .api import (
-    GENERATOR_VERSION,
     MAX_SEQUENCE_FRAMES,
     check_size,
+    generator_name,
     render_pair,
     render_sequence,
 )
@@ -121,10 +121,11 @@ def _map(fn: Callable, items: list, jobs: int, progress: Progress | None,
     return results
 
 
-def _write_pair(root: str, index: int, seed: int, size: tuple[int, int], noise: bool) -> dict:
+def _write_pair(root: str, index: int, seed: int, size: tuple[int, int], noise: bool,
+                generator: int = 1) -> dict:
     lay = FlowBenchmarkLayout(root)
     pid = frame_name(index)
-    d = render_pair(seed, size, noise=noise)
+    d = render_pair(seed, size, noise=noise, generator=generator)
     write_png(lay.image_path(pid, 10), d["image1"])
     write_png(lay.image_path(pid, 11), d["image2"])
     write_png(lay.semantic_path(pid, 10), d["sem1"])
@@ -142,16 +143,19 @@ def _write_pair(root: str, index: int, seed: int, size: tuple[int, int], noise: 
 
 def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
                     size: tuple[int, int], noise: bool = False, split: str | None = None,
-                    progress: Progress | None = None, jobs: int = 1) -> dict:
+                    progress: Progress | None = None, jobs: int = 1, generator: int = 1) -> dict:
     """Render one pair per seed into `root` (KITTI 2015 layout); returns the meta dict.
-    `jobs` > 1 renders in that many processes (same files as with one)."""
+    `jobs` > 1 renders in that many processes (same files as with one); `generator` 1 or 2
+    (training.synth.api.GENERATORS; meta.json names it)."""
     h, w = check_size(size)
+    name = generator_name(generator)
     lay = FlowBenchmarkLayout(root)
     seeds = [int(s) for s in seeds]
-    items = [(os.fspath(root), i, seed, (h, w), noise) for i, seed in enumerate(seeds)]
+    items = [(os.fspath(root), i, seed, (h, w), noise, generator)
+             for i, seed in enumerate(seeds)]
     pairs = _map(_write_pair, items, jobs, progress)
     meta = {
-        "generator": GENERATOR_VERSION, "split": split, "seeds": seeds,
+        "generator": name, "split": split, "seeds": seeds,
         "size": [h, w], "intrinsics": Intrinsics.kitti_like(h, w).to_dict(),
         "camera_height_m": CAMERA_HEIGHT, "frame_rate_hz": FRAME_RATE_HZ, "noise": noise,
         "label_format": "trainid", "flow": "frame 10 -> frame 11, pixels; sky has no ground "
@@ -162,10 +166,10 @@ def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
 
 
 def _write_sequence(root: str, name: str, seed: int, length: int, size: tuple[int, int],
-                    noise: bool) -> str:
+                    noise: bool, generator: int = 1) -> str:
     lay = SequenceLayout(root)
     rows = []
-    for item in render_sequence(seed, length, size, noise=noise):
+    for item in render_sequence(seed, length, size, noise=noise, generator=generator):
         frame = frame_name(item["index"])
         write_png(lay.image_path(name, frame), item["image"])
         write_png(lay.semantic_path(name, frame), item["semantic"])
@@ -176,21 +180,23 @@ def _write_sequence(root: str, name: str, seed: int, length: int, size: tuple[in
 
 def write_sequences(root: str | os.PathLike[str], seeds: list[int] | range, length: int,
                     size: tuple[int, int], noise: bool = True, val_fraction: float = 0.0,
-                    progress: Progress | None = None, jobs: int = 1) -> dict:
-    """Render one sequence of `length` frames per seed into `root` (sequence layout)."""
+                    progress: Progress | None = None, jobs: int = 1, generator: int = 1) -> dict:
+    """Render one sequence of `length` frames per seed into `root` (sequence layout) with
+    `generator` 1 or 2."""
     h, w = check_size(size)
+    gen_name = generator_name(generator)
     if not 1 <= length <= MAX_SEQUENCE_FRAMES:
         raise InputError(f"sequence length must be 1..{MAX_SEQUENCE_FRAMES}, got {length}")
     lay = SequenceLayout(root)
     seeds = [int(s) for s in seeds]
-    items = [(os.fspath(root), f"synth_{seed:07d}", seed, length, (h, w), noise)
+    items = [(os.fspath(root), f"synth_{seed:07d}", seed, length, (h, w), noise, generator)
              for seed in seeds]
     names = _map(_write_sequence, items, jobs, progress, [length] * len(items))
     n_val = round(len(names) * val_fraction)
     meta = {
         "sequences": names,
         "split": {"train": names[: len(names) - n_val], "val": names[len(names) - n_val:]},
-        "source": {"generator": GENERATOR_VERSION, "seeds": seeds,
+        "source": {"generator": gen_name, "seeds": seeds,
                    "length": length, "size": [h, w], "noise": noise,
                    "frame_rate_hz": FRAME_RATE_HZ,
                    "intrinsics": Intrinsics.kitti_like(h, w).to_dict()},
