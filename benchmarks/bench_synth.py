@@ -1,7 +1,7 @@
 """Speed of the synthetic scene generator: pairs per second with ground truth.
 
     .venv/bin/python benchmarks/bench_synth.py [--size 256x832] [--pairs 10] [--first-seed S]
-                                                [--write] [--json]
+                                                [--write] [--json] [--generator 1|2]
 
 Renders one pair per seed (two frames, edge supersampling, exact ground truth incl. the
 visibility ray cast) and reports the time per stage and the pair rate; with --write it
@@ -28,6 +28,8 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=1_000_000)
     ap.add_argument("--write", action="store_true", help="also time writing the files")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--generator", type=int, choices=(1, 2), default=1,
+                    help="scene generator version (training.synth.GENERATORS)")
     args = ap.parse_args()
     h, w = (int(x) for x in args.size.split("x"))
 
@@ -39,13 +41,13 @@ def main() -> int:
     stages = {"layout": [], "frame": [], "ground_truth": []}
     edge = []
     seeds = range(args.first_seed, args.first_seed + args.pairs)
-    render_pair_once = generate_scene(seeds[0])  # warm up imports and caches
+    render_pair_once = generate_scene(seeds[0], args.generator)  # warm up imports, caches
     render_frame(render_pair_once, 0.0, Intrinsics.kitti_like(32, 96))
     start = time.perf_counter()
     cpu0 = time.process_time()
     for seed in seeds:
         t0 = time.perf_counter()
-        scene = generate_scene(seed)
+        scene = generate_scene(seed, args.generator)
         t1 = time.perf_counter()
         f1 = render_frame(scene, 0.0, k)
         f2 = render_frame(scene, FRAME_DT, k)
@@ -59,7 +61,8 @@ def main() -> int:
     total = time.perf_counter() - start
     cpu = time.process_time() - cpu0
     result = {
-        "size": [h, w], "pairs": args.pairs, "pairs_per_s": args.pairs / total,
+        "size": [h, w], "generator": args.generator, "pairs": args.pairs,
+        "pairs_per_s": args.pairs / total,
         "s_per_pair": total / args.pairs, "cpu_s_per_pair": cpu / args.pairs,
         "pairs_per_cpu_s": args.pairs / cpu,
         "stage_ms": {k_: 1000 * float(np.mean(v)) for k_, v in stages.items()},
@@ -70,12 +73,13 @@ def main() -> int:
     if args.write:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            write_benchmark(tmp, seeds, (h, w))
+            write_benchmark(tmp, seeds, (h, w), generator=args.generator)
             result["with_write_pairs_per_s"] = args.pairs / (time.perf_counter() - t0)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"{h}x{w}: {result['pairs_per_s']:.2f} pairs/s ({1000 * result['s_per_pair']:.0f} "
+        print(f"{h}x{w} generator {args.generator}: {result['pairs_per_s']:.2f} pairs/s "
+              f"({1000 * result['s_per_pair']:.0f} "
               f"ms/pair; frame {result['stage_ms']['frame']:.0f} ms x 2, ground truth "
               f"{result['stage_ms']['ground_truth']:.0f} ms, layout "
               f"{result['stage_ms']['layout']:.0f} ms; edge pixels "

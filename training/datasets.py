@@ -283,9 +283,10 @@ class SyntheticPairs(Dataset):
 
     def __init__(self, size, num_pairs: int = 100000, seed_offset: int = 0,
                  noise: bool = True, with_gt: bool = False,
-                 cache_dir: str | Path | None = None, evaluation: bool | None = None) -> None:
+                 cache_dir: str | Path | None = None, evaluation: bool | None = None,
+                 generator: int = 1) -> None:
         try:
-            from training.synth import GENERATOR_VERSION, check_training_seeds, render_pair
+            from training.synth import check_training_seeds, generator_name, render_pair
         except ImportError as exc:
             raise DatasetError(f"synthetic dataset needs training.synth.render_pair ({exc})"
                                ) from None
@@ -304,8 +305,13 @@ class SyntheticPairs(Dataset):
         self.noise = bool(noise)
         self.with_gt = with_gt
         self.has_semantics = True
+        try:  # generator 1 or 2 (training.synth.GENERATORS)
+            version = generator_name(generator)
+        except Exception as exc:
+            raise DatasetError(f"synthetic dataset: {exc}") from None
+        self.generator = generator
         # one sub-directory per generator version: a changed renderer never reuses old pairs
-        self.cache_dir = Path(cache_dir) / GENERATOR_VERSION if cache_dir else None
+        self.cache_dir = Path(cache_dir) / version if cache_dir else None
         if self.cache_dir is not None:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.name = f"synthetic[{seed_offset}:{seed_offset + num_pairs}]"
@@ -336,7 +342,7 @@ class SyntheticPairs(Dataset):
                     return {k: z[k] for k in keys}
             except (OSError, ValueError, KeyError):
                 pass  # a damaged cache entry is rendered again
-        d = self.render(seed, size=self.size, noise=self.noise)
+        d = self.render(seed, size=self.size, noise=self.noise, generator=self.generator)
         d = {k: np.asarray(d[k]) for k in keys}
         if path is not None:
             from semarflow_core.fileutil import atomic_write
@@ -460,7 +466,7 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
                                   seed_offset=int(spec.get("seed_offset", 0)),
                                   noise=bool(spec.get("noise", not validation)),
                                   with_gt=validation or flow_gt, cache_dir=spec.get("cache_dir"),
-                                  evaluation=validation)
+                                  evaluation=validation, generator=spec.get("generator", 1))
         if flow_gt:
             raise DatasetError(f"dataset {kind!r} has no dense ground truth for training: "
                                "loss.supervised needs a 'synthetic' training dataset")

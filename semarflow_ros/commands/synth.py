@@ -10,6 +10,8 @@ Modes (one scene seed per pair / sequence; the same seed always gives the same f
   semarflow synth --bag OUT_BAG [--length L] [--seed S]         one sequence as a rosbag2
                                                                  MCAP bag with ground truth
 Seeds 1000000..1999999 are reserved for evaluation; --sequences refuses them.
+--generator 2 renders the same streets with generator version 2 (more texture, thin
+structures, people, ego pitch/roll/bounce, light; docs/training.md); 1 is the default.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
                         help="exposure change + sensor noise (auto: on for --sequences, "
                         "off for benchmarks and bags)")
+    parser.add_argument("--generator", type=int, choices=(1, 2), default=1,
+                        help="scene generator version: 1 (default, semarflow-synth-1, as "
+                        "synth-val) or 2 (semarflow-synth-2, more realism)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
                         help="render in N processes (same files as with one)")
     parser.add_argument("--force", action="store_true",
@@ -157,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
             with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
                 write_sequences(tmp, seeds, length, size, noise=noise,
                                 val_fraction=args.val_fraction,
-                                progress=_progress(show, "frames"), jobs=args.jobs)
+                                progress=_progress(show, "frames"), jobs=args.jobs,
+                                generator=args.generator)
             print(f"wrote {args.sequences} sequences x {length} frames ({size[0]}x{size[1]}) "
                   f"to {args.out_dir}")
         else:
@@ -174,12 +180,14 @@ def run(args: argparse.Namespace) -> int:
             noise = args.noise == "on"
             with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
                 write_benchmark(tmp, seeds, size, noise=noise, split=split_name,
-                                progress=_progress(show, "pairs"), jobs=args.jobs)
+                                progress=_progress(show, "pairs"), jobs=args.jobs,
+                                generator=args.generator)
             print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
     if args.bag is not None:
         from semarflow_ros.synth_bag import write_synth_bag
 
         counts = write_synth_bag(args.bag, seed, length, size, args.noise == "on", args.force,
-                                 _progress(show, "frames"), domain=domain)
+                                 _progress(show, "frames"), domain=domain,
+                                 generator=args.generator)
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
     return 0
