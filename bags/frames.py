@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from bags import topics as bag_topics
+from bags.errors import BAG_IO_ERRORS
 from bags.reader import BagMessage, BagReader
 from bags.typesys import header_stamp_ns
 from semarflow_core import pipeline
@@ -125,7 +126,7 @@ class SyncedFrames:
             try:
                 msg = self.reader.decode(m.raw, m.msgtype)
                 stamp = header_stamp_ns(msg)
-            except Exception as exc:  # rosbags raises several types for a bad message
+            except BAG_IO_ERRORS as exc:
                 self.skipped[f"undecodable {m.topic} message"] += 1
                 self.reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
                 continue

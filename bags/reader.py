@@ -19,7 +19,7 @@ from types import TracebackType
 from typing import Any, Literal
 
 from bags.convert import ToCdr, ros1_to_ros2
-from bags.errors import BagError, one_line
+from bags.errors import BAG_IO_ERRORS, BagError, one_line
 from bags.typesys import IMAGE_TYPE, jazzy_typestore
 
 OnError = Literal["raise", "skip"]
@@ -89,11 +89,11 @@ class BagReader:
             reader.open()
         except BagError:
             raise
-        except Exception as exc:  # rosbags raises several types; all mean "unreadable"
+        except BAG_IO_ERRORS as exc:
             raise BagError(
                 f"{self.path}: cannot open bag (truncated, corrupt or unsupported): "
                 f"{one_line(exc)}"
-            ) from None
+            ) from exc
         self._reader = reader
         return self
 
@@ -188,10 +188,10 @@ class BagReader:
                     return CopySpec(c.msgtype, c.msgdef.data, c.digest, qos, None)
                 msgdef, _ = ts.generate_msgdef(c.msgtype, ros_version=2)
                 return CopySpec(c.msgtype, msgdef, ts.hash_rihs01(c.msgtype), qos, None)
-            except Exception as exc:
+            except BAG_IO_ERRORS as exc:
                 raise BagError(
                     f"{self.path}: topic {topic}: cannot copy type {c.msgtype}: {one_line(exc)}"
-                ) from None
+                ) from exc
         raise BagError(f"{self.path}: topic {topic} not in bag")
 
     # -- messages -----------------------------------------------------------------
@@ -227,10 +227,10 @@ class BagReader:
                 conn, log_time, raw = next(it)
             except StopIteration:
                 return
-            except Exception as exc:
+            except BAG_IO_ERRORS as exc:
                 raise BagError(
                     f"{self.path}: bag is truncated or corrupt (after {last}): {one_line(exc)}"
-                ) from None
+                ) from exc
             topic = conn.topic
             i = index[topic]
             index[topic] += 1
@@ -239,13 +239,13 @@ class BagReader:
             if decode:
                 try:
                     msg = r.deserialize(raw, conn.msgtype)
-                except Exception as exc:
+                except BAG_IO_ERRORS as exc:
                     line = (
                         f"{self.path}: topic {topic} message {i}: cannot decode "
                         f"{conn.msgtype}: {one_line(exc)}"
                     )
                     if on_error == "raise":
-                        raise BagError(line) from None
+                        raise BagError(line) from exc
                     self.note_skip(topic, line)
                     continue
             yield BagMessage(topic, conn.msgtype, int(log_time), i, bytes(raw), msg)

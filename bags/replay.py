@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from bags import topics as bag_topics
-from bags.errors import BagError
+from bags.errors import BAG_IO_ERRORS, BagError
 from bags.frames import SyncedFrames
 from bags.reader import BagReader
 from bags.writer import BagWriter, check_bag_output
@@ -408,8 +408,8 @@ def _finish(writer: BagWriter, summary: ReplaySummary, skipped: Counter[str],
 def _copy(writer: BagWriter, spec: Any, m: Any, in_bag: Path) -> None:
     try:
         writer.copy(spec, m.topic, m.raw, m.log_time_ns)
-    except Exception as exc:
-        raise BagError(f"{in_bag}: topic {m.topic} message {m.index}: cannot copy: {exc}") from None
+    except BAG_IO_ERRORS as exc:
+        raise BagError(f"{in_bag}: topic {m.topic} message {m.index}: cannot copy: {exc}") from exc
 
 
 class _Output:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from bags.errors import BagError, one_line
+from bags.errors import BAG_IO_ERRORS, BagError, one_line
 from bags.reader import CopySpec
 from bags.typesys import CAMERA_INFO_TYPE, IMAGE_TYPE, jazzy_typestore, make_header
 from semarflow_core import image_msg
@@ -113,9 +113,9 @@ class BagWriter:
                 self._tmpdir / self.path.name, version=ROSBAG2_VERSION, storage_plugin=self._plugin
             )
             self._writer.open()
-        except Exception as exc:
+        except BAG_IO_ERRORS as exc:
             self._cleanup()
-            raise BagError(f"{self.path}: cannot create bag: {one_line(exc)}") from None
+            raise BagError(f"{self.path}: cannot create bag: {one_line(exc)}") from exc
         return self
 
     def __exit__(
@@ -147,9 +147,9 @@ class BagWriter:
         except BagError:
             self._cleanup()
             raise
-        except Exception as exc:
+        except BAG_IO_ERRORS as exc:
             self._cleanup()
-            raise BagError(f"{self.path}: cannot finish bag: {one_line(exc)}") from None
+            raise BagError(f"{self.path}: cannot finish bag: {one_line(exc)}") from exc
         self._cleanup()
 
     def _cleanup(self) -> None:
@@ -196,8 +196,8 @@ class BagWriter:
                 )
         except BagError:
             raise
-        except Exception as exc:
-            raise BagError(f"{self.path}: cannot add topic {topic}: {one_line(exc)}") from None
+        except BAG_IO_ERRORS as exc:
+            raise BagError(f"{self.path}: cannot add topic {topic}: {one_line(exc)}") from exc
         self._conns[topic] = conn
         return conn
 
@@ -225,8 +225,8 @@ class BagWriter:
         conn = self.add_topic(topic, msgtype, **topic_kw)
         try:
             self._w.write(conn, int(log_time_ns), data)
-        except Exception as exc:
-            raise BagError(f"{self.path}: cannot write {topic}: {one_line(exc)}") from None
+        except BAG_IO_ERRORS as exc:
+            raise BagError(f"{self.path}: cannot write {topic}: {one_line(exc)}") from exc
         self.counts[topic] += 1
 
     def write(self, topic: str, msgtype: str, msg: Any, log_time_ns: int) -> None:
@@ -234,14 +234,14 @@ class BagWriter:
         conn = self.add_topic(topic, msgtype)
         try:
             data = self.typestore.serialize_cdr(msg, msgtype)
-        except Exception as exc:
+        except BAG_IO_ERRORS as exc:
             raise BagError(
                 f"{self.path}: cannot serialize {msgtype} for {topic}: {one_line(exc)}"
-            ) from None
+            ) from exc
         try:
             self._w.write(conn, int(log_time_ns), data)
-        except Exception as exc:
-            raise BagError(f"{self.path}: cannot write {topic}: {one_line(exc)}") from None
+        except BAG_IO_ERRORS as exc:
+            raise BagError(f"{self.path}: cannot write {topic}: {one_line(exc)}") from exc
         self.counts[topic] += 1
 
     def image_message(self, stamp_ns: int, frame_id: str, array: np.ndarray,
@@ -250,7 +250,7 @@ class BagWriter:
         try:
             fields = image_msg.to_fields(array, encoding)
         except InputError as exc:
-            raise BagError(f"{self.path}: {exc}") from None
+            raise BagError(f"{self.path}: {exc}") from exc
         fields["data"] = np.frombuffer(fields["data"], dtype=np.uint8)
         return self.typestore.types[IMAGE_TYPE](
             header=make_header(stamp_ns, frame_id, self.typestore), **fields

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bags.errors import BagError
+from bags.errors import BAG_IO_ERRORS, BagError
 from bags.reader import BagReader
 from bags.typesys import IMAGE_TYPE, header_stamp_ns, jazzy_typestore
 from bags.writer import BagWriter
@@ -169,6 +169,13 @@ def test_truncated_bag(tmp_path: Path, storage: str) -> None:
     with pytest.raises(BagError, match=pattern) as ei, BagReader(bag) as r:
         list(r.messages())
     assert str(bag) in str(ei.value) and "\n" not in str(ei.value)
+    # the rosbags / I/O error that caused it is kept (not `from None`)
+    assert isinstance(ei.value.__cause__, BAG_IO_ERRORS)
+
+
+def test_programming_errors_are_not_disguised_as_bag_errors() -> None:
+    assert not any(issubclass(t, (TypeError, AttributeError, NameError))
+                   for t in BAG_IO_ERRORS)
 
 
 def test_bad_message_is_skipped_or_reported(tmp_path: Path) -> None:
