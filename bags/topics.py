@@ -92,7 +92,7 @@ def check_lossless_semantic(reader: Any, topic: str) -> None:
             compressed_to_labels(m.msg)
         except InputError as exc:
             if "lossy" in str(exc):
-                raise BagError(f"{reader.path}: topic {topic}: {exc}") from None
+                raise BagError(f"{reader.path}: topic {topic}: {exc}") from exc
         return
 
 
