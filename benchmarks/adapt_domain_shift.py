@@ -173,7 +173,10 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
             cfg = run / "config.yaml"  # written right before the first iteration
             began = cfg.is_file() and cfg.stat().st_mtime
             if began and time.time() - began > minutes * 60 + 30:
-                proc.send_signal(signal.SIGINT)  # the trainer keeps its last checkpoints
+                # SIGTERM, not SIGINT: a job started with `&` from a script inherits an
+                # ignored SIGINT, so Python never raises KeyboardInterrupt for it; the CLI
+                # turns SIGTERM into the same clean stop (checkpoints kept)
+                proc.send_signal(signal.SIGTERM)
                 proc.wait(600)
                 break
             if time.monotonic() - start > minutes * 60 + 3600:
