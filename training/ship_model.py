@@ -5,8 +5,10 @@
 Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` and writes them (fp32,
 our checkpoint format, atomically) to `semarflow_core/weights/semarflow_synth.pt` with
 metadata: the resolved recipe of every run (a run continued from another with
-``model.init`` is a phase of the same training), total iterations, the synthetic data
-seeds, and the `synth-val` metrics of the accuracy report
+``model.init`` is a phase of the same training, and the phases recorded in the checkpoint
+the first run started from come first), what each phase trained on (generator version,
+unsupervised / supervised), total iterations, the synthetic data seeds, and the
+`synth-val` metrics of the accuracy report
 (``benchmarks/accuracy_synth_val.py --out``).
 """
 
@@ -31,9 +33,41 @@ def _phase(run_dir: Path) -> dict[str, Any]:
     meta = load_checkpoint(run_dir / "checkpoints" / "last.pt").metadata
     seeds = [{"first_seed": int(s["dataset"].get("seed_offset", 0)),
               "pairs": int(s["dataset"].get("num_pairs", 0)),
-              "type": s["dataset"].get("type")} for s in cfg["data"]["stages"]]
+              "type": s["dataset"].get("type"),
+              "generator": int(s["dataset"].get("generator", 1))}
+             for s in cfg["data"]["stages"]]
     return {"run": run_dir.name, "iterations": int(meta["iteration"]), "config": cfg,
             "train_data": seeds, "validation": meta.get("validation", {})}
+
+
+def _inherited_phases(run_dir: Path) -> list[dict[str, Any]]:
+    """The phases recorded in the checkpoint the first run started from (`model.init`),
+    so a model fine-tuned from the bundled one keeps its whole history."""
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    init = (cfg.get("model") or {}).get("init")
+    if not init:
+        return []
+    path = Path(init)
+    if not path.is_file():
+        raise SystemExit(f"error: {run_dir} started from {init}, which is not here: its "
+                         "training history cannot be recorded")
+    return list(load_checkpoint(path).metadata.get("phases", []))
+
+
+def _is_supervised(phase: dict[str, Any]) -> bool:
+    sup = (phase["config"].get("loss") or {}).get("supervised") or {}
+    return float(sup.get("weight", 0.0) or 0.0) > 0.0
+
+
+def trained_on(phases: list[dict[str, Any]]) -> str:
+    """One line: the data and the training signal of every phase."""
+    gens = sorted({d.get("generator", 1) for p in phases for d in p["train_data"]})
+    sup = [p["run"] for p in phases if _is_supervised(p)]
+    signal = ("unsupervised (the paper's passes)" if not sup else
+              "unsupervised (the paper's passes) in every phase, plus a supervised "
+              f"multi-scale EPE on the generator's exact flow in {', '.join(sup)}")
+    return (f"procedural street scenes (training.synth, generator "
+            f"{' and '.join(map(str, gens))}), {signal}")
 
 
 def main() -> int:
@@ -48,7 +82,7 @@ def main() -> int:
                              "model (default: the '@HxW' of --method, else the training size)")
     args = parser.parse_args()
 
-    phases = [_phase(r) for r in args.runs]
+    phases = _inherited_phases(args.runs[0]) + [_phase(r) for r in args.runs]
     last = load_checkpoint(args.runs[-1] / "checkpoints" / "last.pt")
     report = json.loads(args.report.read_text())
     rows = report["results"]
@@ -58,7 +92,7 @@ def main() -> int:
                   else list(phases[-1]["config"]["data"]["size"]))
     metadata = {
         "name": "semarflow_synth",
-        "trained_on": "procedural street scenes (training.synth), unsupervised",
+        "trained_on": trained_on(phases),
         "iterations": sum(p["iterations"] for p in phases),
         "image_size": phases[-1]["config"]["data"]["size"],
         "input_size": input_size,
