@@ -5,6 +5,7 @@ import json
 
 import pytest
 import torch
+import yaml
 from _training_data import make_sequences, tiny_config
 
 from semarflow_core.errors import InputError
@@ -32,7 +33,10 @@ def test_snapshot_is_small_and_the_run_continues_on_its_schedule(tmp_path):
 
     again = tmp_path / "again"
     assert restore_snapshot(tmp_path / "carried", again) == 3
-    run_training(None, resume=again, max_iters=6)
+    run_training(None, resume=again, max_iters=6, overrides=["run.log_every=1"])
+    # a config change at resume is kept in the run's config and said in its log
+    assert "resumed at iteration 3 with --set run.log_every=1" in (again / "train.log").read_text()
+    assert yaml.safe_load((again / "config.yaml").read_text())["run"]["log_every"] == 1
     recs = [r for r in _records(again) if "lr" in r]
     its = [r["iteration"] for r in recs]
     assert its == sorted(its) and its[-1] == 6 and its.count(3) == 1  # continued, not restarted

@@ -493,6 +493,11 @@ def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
         run_dir = Path(out) if out else Path("runs") / f"{cfg['name']}-{stamp}"
         claim_new_run_dir(run_dir, force)
     trainer = Trainer(cfg, run_dir, resume=resume is not None, max_iters=max_iters)
+    if resume is not None and overrides and trainer.is_main:
+        # a resumed run's config can change (e.g. its training data): say where, in its log
+        with open(run_dir / "train.log", "a") as fh:
+            fh.write(f"# resumed at iteration {trainer.iteration} with --set "
+                     f"{' --set '.join(overrides)}\n")
     try:
         result = trainer.train()
     finally:
