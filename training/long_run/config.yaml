@@ -20,6 +20,7 @@ data:
       seed_offset: 0
       noise: true
       cache_dir: runs/synth_cache
+      generator: 2
   val:
   - name: synth_val
     type: synthetic
@@ -145,7 +146,7 @@ sem_aug:
 run:
   device: auto
   amp: auto
-  threads: 2
+  threads: 1
   ckpt_every: 100
   keep_every: 1000
   val_every: 500
