@@ -8,7 +8,7 @@ exposure, dusk), recorded as bags exactly as `semarflow synth --bag` writes them
    log EPE beside the no-GT score) and held-out test drives with ground truth (KITTI
    benchmark layout) of that domain into WORK (skipped when already there);
 2. scores the bundled model on the test drives (EPE / Fl, benchmarks/accuracy_synth_val.py's
-   evaluation, network input 128 x 384);
+   evaluation, each model at the network size it recommends, as the node runs it);
 3. runs `semarflow adapt` on the training bags (held-out bags via --val-bag) for --minutes
    of wall-clock time, keeping a checkpoint and validating every --every iterations;
 4. scores the checkpoints reached after 15, 30, 60 minutes (as given) and best.pt on the
@@ -42,7 +42,6 @@ from semarflow_core.dataset_layout import FlowBenchmarkLayout, frame_name
 from semarflow_core.fileutil import atomic_write
 from training.synth import CaptureDomain
 
-INPUT = (128, 384)  # the bundled model's and the adapt recipe's network size
 SEEDS = {"train": 500_000, "val": 510_000, "test": 520_000}  # outside synth's training
 # and evaluation seeds (synth-val: 1,000,000..)
 
@@ -189,10 +188,11 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
 
 # ------------------------------------------------------------------------- scoring
 def score(ckpt: Path | None, test: Path) -> dict:
-    """EPE / Fl of a checkpoint (None = bundled) on the test drives: PyTorch, fp32, 128x384."""
+    """EPE / Fl of a checkpoint (None = bundled) on the test drives: PyTorch, fp32, at the
+    network size the checkpoint recommends (`input_size` in its metadata), as the node runs it."""
     from semarflow_core.estimator import FlowEstimator
 
-    est = FlowEstimator(checkpoint=ckpt, device="cpu", precision="fp32", input_size=INPUT,
+    est = FlowEstimator(checkpoint=ckpt, device="cpu", precision="fp32", input_size=None,
                         engine="torch")
     res = evaluate(FlowBenchmarkLayout(test),
                    lambda i1, i2, s1, s2: est.estimate(i1, i2, s1, s2).forward)
