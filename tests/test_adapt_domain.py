@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 import pytest
+from _render_hash import pair_sha, sequence_sha
 
 from semarflow_core.errors import InputError
 from semarflow_ros.cli import main
 from training.synth import CaptureDomain, render_pair, render_sequence
 
-KEYS = ("image1", "image2", "sem1", "sem2", "flow_occ", "valid_occ", "valid_noc", "obj_map")
 # sha256 of render_pair / render_sequence output computed with the generator *before* the
 # capture-domain options existed (semarflow-synth-1): default output must stay byte-identical
 # so that the training cache (runs/synth_cache/<version>) and synth-val stay valid.
@@ -21,31 +19,16 @@ SEQ_SHA = "65f6b830c4a44e4415762b5ea189403286d7f16d2f3a8ca0c33f92b8b1ae2304"
 SIZE = (48, 96)
 
 
-def _pair_sha(d: dict) -> str:
-    m = hashlib.sha256()
-    for k in KEYS:
-        a = np.ascontiguousarray(np.asarray(d[k]))
-        m.update(k.encode())
-        m.update(str(a.dtype).encode())
-        m.update(a.tobytes())
-    return m.hexdigest()
-
-
 def _seq_sha(domain=None) -> str:
-    m = hashlib.sha256()
-    for it in render_sequence(5, 3, SIZE, noise=True, with_flow=True, domain=domain):
-        for k in ("image", "semantic", "flow", "valid_occ"):
-            if k in it:
-                m.update(np.ascontiguousarray(it[k]).tobytes())
-    return m.hexdigest()
+    return sequence_sha(render_sequence(5, 3, SIZE, noise=True, with_flow=True, domain=domain))
 
 
 def test_default_output_is_byte_identical_to_before():
-    assert _pair_sha(render_pair(7, size=SIZE, noise=True)) == PAIR_SHA
-    assert _pair_sha(render_pair(1000003, size=SIZE, noise=False)) == PAIR_NOISELESS_SHA
+    assert pair_sha(render_pair(7, size=SIZE, noise=True)) == PAIR_SHA
+    assert pair_sha(render_pair(1000003, size=SIZE, noise=False)) == PAIR_NOISELESS_SHA
     assert _seq_sha() == SEQ_SHA
     # an explicit default domain is the same as none
-    assert _pair_sha(render_pair(7, size=SIZE, noise=True, domain=CaptureDomain())) == PAIR_SHA
+    assert pair_sha(render_pair(7, size=SIZE, noise=True, domain=CaptureDomain())) == PAIR_SHA
     assert _seq_sha(CaptureDomain()) == SEQ_SHA
 
 

@@ -5,13 +5,13 @@ it under its own version and `semarflow synth --generator 2` writes it."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 
 import cv2
 import numpy as np
 import pytest
+from _render_hash import PAIR_KEYS, pair_sha, sequence_sha
 
 from semarflow_core import labels as L
 from semarflow_core.errors import DatasetError, InputError
@@ -27,7 +27,6 @@ from training.synth import (
 )
 from training.synth import scene as sc
 
-KEYS = ("image1", "image2", "sem1", "sem2", "flow_occ", "valid_occ", "valid_noc", "obj_map")
 # sha256 of generator-1 output recorded before generator 2 existed: the long training run's
 # cache (runs/synth_cache/semarflow-synth-1) and synth-val must stay byte-identical.
 V1_SHA = {
@@ -40,23 +39,8 @@ SIZE = (96, 320)
 SEEDS = (3, 11, 20)
 
 
-def _sha(d: dict) -> str:
-    m = hashlib.sha256()
-    for k in KEYS:
-        a = np.ascontiguousarray(np.asarray(d[k]))
-        m.update(k.encode())
-        m.update(str(a.dtype).encode())
-        m.update(a.tobytes())
-    return m.hexdigest()
-
-
 def _seq_sha(**kw) -> str:
-    m = hashlib.sha256()
-    for it in render_sequence(5, 3, (48, 96), noise=True, with_flow=True, **kw):
-        for k in ("image", "semantic", "flow", "valid_occ"):
-            if k in it:
-                m.update(np.ascontiguousarray(it[k]).tobytes())
-    return m.hexdigest()
+    return sequence_sha(render_sequence(5, 3, (48, 96), noise=True, with_flow=True, **kw))
 
 
 def _warp_errors(d: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -79,8 +63,8 @@ def pairs() -> dict[int, list[dict]]:
 
 def test_generator_1_is_byte_identical_to_before():
     for (seed, size, noise), sha in V1_SHA.items():
-        assert _sha(render_pair(seed, size, noise=noise)) == sha
-    assert _sha(render_pair(3, SIZE, noise=True, generator=1)) == V1_SHA[(3, SIZE, True)]
+        assert pair_sha(render_pair(seed, size, noise=noise)) == sha
+    assert pair_sha(render_pair(3, SIZE, noise=True, generator=1)) == V1_SHA[(3, SIZE, True)]
     assert _seq_sha() == V1_SEQ_SHA and _seq_sha(generator=1) == V1_SEQ_SHA
     assert generator_name(1) == GENERATOR_VERSION == "semarflow-synth-1"
     assert generator_name(2) == GENERATOR_VERSION_2 == "semarflow-synth-2"
@@ -89,7 +73,7 @@ def test_generator_1_is_byte_identical_to_before():
 def test_generator_2_differs_is_deterministic_and_checked(pairs):
     a = render_pair(42, (64, 208), noise=True, generator=2)
     b = render_pair(42, (64, 208), noise=True, generator=2)
-    for key in KEYS:
+    for key in PAIR_KEYS:
         assert np.array_equal(a[key], b[key]), key
     assert a["meta"]["generator"] == GENERATOR_VERSION_2
     assert "generator" not in render_pair(42, (64, 208), noise=True)["meta"]
