@@ -58,8 +58,7 @@ def run_one(args: argparse.Namespace, amp: str) -> Path:
                    "data.crop=null", "data.scale=[1.0,1.0]", f"run.val_every={args.val_every}",
                    f"run.ckpt_every={args.val_every}", f"run.keep_every={args.iters}",
                    "run.log_every=1", f"run.image_every={args.iters}",
-                   f"run.threads={args.threads}", "model.init=semarflow_core/weights/"
-                   "semarflow_synth.pt"):
+                   f"run.threads={args.threads}"):
             cmd += ["--set", kv]
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
     log = args.work / f"{out.name}.log"
