@@ -37,6 +37,7 @@ from semarflow_core.estimator import FlowEstimator
 from semarflow_core.flow_viz import flow_to_color
 from semarflow_core.image_msg import image_to_labels, image_to_rgb, mono8_to_fields, rgb_to_fields
 from semarflow_ros import node_params
+from semarflow_ros.diagnostics import FIX_HINT
 
 REPO = Path(__file__).resolve().parents[1]
 NET = ["-p", "device:=cpu", "-p", "input_height:=64", "-p", "input_width:=128"]
@@ -395,13 +396,22 @@ def test_semantic_stream_stop_warns_and_recovers(env):
         send(h, *(scene(k % 2)), resumed[-1])
     assert h.output("/front/flow", resumed[-1], timeout=60) is not None, log_of(env)
     t_ok, st = time.monotonic(), None
-    while time.monotonic() - t_ok < 60:  # keep frames flowing until the status is OK again
+
+    def recovered(r):
+        return "semantic stream stopped" not in r[1]
+
+    while st is None and time.monotonic() - t_ok < 60:  # keep frames flowing until it clears
         send(h, *(scene(len(resumed) % 2)), clock.next(0.1))
         resumed.append(clock.t)
-        st = h.status("/front/flow_node", after=t_ok, timeout=0.1)
-        if st is not None and st[0] == 0:
-            break
-    assert st is not None and st[0] == 0, st
+        st = h.status("/front/flow_node", after=t_ok, timeout=0.1, until=recovered)
+    assert st is not None, "the semantic-stream WARN never cleared"
+    # What may remain on a loaded machine is the transport's own WARN (best-effort images
+    # lost, or arriving slower than their stamps say): a real condition, not this one.
+    others = st[1].replace(f" - {FIX_HINT}", "").split("; ")
+    def transport(part: str) -> bool:  # "messages lost in transport (...)", "image: receiving"
+        return part.startswith("messages lost in transport") or ": receiving " in part
+
+    assert st[0] == 0 or all(transport(p) for p in others), st
 
 
 def test_burst_is_dropped_not_queued(env):
