@@ -63,6 +63,7 @@ DEFAULTS: dict[str, Any] = {
         "betas": [0.9, 0.999],
         "weight_decay": 1.0e-6,
         "grad_clip": 10.0,
+        "ema_decay": 0.0,          # > 0: validate and export a moving average of the weights
         # list of {start, type: constant, lr} / {start, type: onecycle, max_lr, pct_start,
         # div_factor, final_div_factor}; a phase lasts until the next one (or `iters`)
         "lr": [{"start": 0, "type": "constant", "lr": 2.0e-4}],
@@ -245,6 +246,8 @@ def validate(cfg: dict[str, Any]) -> None:
     for key in ("occlusion_before", "occlusion_after"):
         if cfg["loss"][key] not in ("fb", "range"):
             raise InputError(f"loss.{key} must be 'fb' or 'range'")
+    if not 0.0 <= float(cfg["optim"]["ema_decay"]) < 1.0:
+        raise InputError(f"optim.ema_decay must be in [0, 1), got {cfg['optim']['ema_decay']}")
     if int(cfg["optim"]["batch_size"]) < 1 or int(cfg["optim"]["iters"]) < 0:
         raise InputError("optim.batch_size must be >= 1 and optim.iters >= 0")
     for key in ("ckpt_every", "val_every", "log_every"):  # used as `it % N`

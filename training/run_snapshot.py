@@ -6,6 +6,9 @@ the run's config.yaml, metrics.jsonl and train.log, replacing an earlier snapsho
 ``restore DEST RUN`` rebuilds a run directory from it, so that ``semarflow train --resume
 RUN`` continues at the saved iteration on the same schedule (no learning-rate restart);
 Adam's moments and the occluder cache start empty (they refill in a few iterations).
+A run that averages its weights (``optim.ema_decay``) carries the average, not the raw
+weights (one fp16 copy of the network fits the size limit): the restored run continues
+from the averaged weights, and its average starts again from them.
 docs/training.md, "The long run".
 
     python -m training.run_snapshot save runs/synth_v2 training/long_run
@@ -28,6 +31,15 @@ SNAPSHOT = "model_fp16.pt"
 CARRIED = ("config.yaml", "metrics.jsonl", "train.log")
 
 
+def _carried_weights(state: dict) -> dict[str, torch.Tensor]:
+    """The weights a snapshot carries: the moving average where the run keeps one (what it
+    exports; one copy fits the size limit), else the trained weights."""
+    if "ema" not in state:
+        return state["model"]
+    return {k.removeprefix("module."): v for k, v in state["ema"].items()
+            if k.startswith("module.")}
+
+
 def save_snapshot(run_dir: str | Path, dest: str | Path) -> Path:
     """Write the snapshot of `run_dir`'s latest trainer state into `dest`."""
     run_dir, dest = Path(run_dir), Path(dest)
@@ -39,8 +51,9 @@ def save_snapshot(run_dir: str | Path, dest: str | Path) -> Path:
     st = torch.load(state_path, map_location="cpu", weights_only=True)
     snap = {"version": st["version"], "iteration": int(st["iteration"]), "best": st["best"],
             "world_size": 1, "rank": 0, "partial": True, "model_config": st["model_config"],
+            "weights": "ema" if "ema" in st else "trained",
             "model": {k: (v.half() if v.is_floating_point() else v)
-                      for k, v in st["model"].items()}}
+                      for k, v in _carried_weights(st).items()}}
     dest.mkdir(parents=True, exist_ok=True)
     with atomic_write(dest / SNAPSHOT) as tmp:
         torch.save(snap, tmp)

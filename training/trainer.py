@@ -55,6 +55,7 @@ from training.schedule import lr_at
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
 from training.train_stream import CounterSampler, TrainView
 from training.validation import build_val_set, evaluate_sets
+from training.weight_average import WeightEMA
 
 STATE_VERSION = 1
 
@@ -94,6 +95,8 @@ class Trainer:
             self._init_weights(Path(cfg["model"]["init"]))
         self.net = dist_utils.wrap_model(self.model, self.dist)
         o = cfg["optim"]
+        # the moving average of the weights that is validated and exported (weight_average.py)
+        self.ema = WeightEMA(self.model, float(o["ema_decay"])) if o["ema_decay"] else None
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=lr_at(0, o["lr"], self.schedule_iters),
             betas=tuple(o["betas"]), weight_decay=float(o["weight_decay"]))
@@ -261,6 +264,8 @@ class Trainer:
         loss = total_loss(terms, self.loss_weights, img1.new_zeros(()))
         t1 = time.perf_counter()
         lr, grad_norm = self._optimise(loss)
+        if self.ema is not None:
+            self.ema.update(self.model)
         times["time/backward"] = time.perf_counter() - t1
         logs.update({"loss/total": float(loss.detach()), "lr": lr, "grad_norm": grad_norm,
                      "stage": float(on.stage)})
@@ -381,8 +386,8 @@ class Trainer:
     # ---------------------------------------------------------------------- validation
     def validate(self) -> dict[str, Any]:
         """Metrics (semarflow_core.metrics) on every validation set; keys 'name/metric'."""
-        return evaluate_sets(self.model, self.val_sets, self.device, self._autocast, self._one_hot,
-                             int(self.cfg["run"]["val_max_pairs"]))
+        return evaluate_sets(self.exported_model, self.val_sets, self.device, self._autocast,
+                             self._one_hot, int(self.cfg["run"]["val_max_pairs"]))
 
     def _validate_and_track(self, it: int) -> None:
         if not self.is_main or not self.val_sets:
@@ -402,17 +407,26 @@ class Trainer:
             self._save_model(self.ckpt_dir / "best.pt", {"best": {key: res[key]}})
 
     # --------------------------------------------------------------------- checkpoints
+    @property
+    def exported_model(self) -> torch.nn.Module:
+        """The weights validated and written to last.pt / best.pt: the moving average
+        when optim.ema_decay is on, else the trained weights themselves."""
+        return self.ema.module if self.ema is not None else self.model
+
     def _metadata(self) -> dict[str, Any]:
-        return {"iteration": self.iteration, "stage": self.stage_of(self.iteration),
+        meta = {"iteration": self.iteration, "stage": self.stage_of(self.iteration),
                 "config_name": self.cfg["name"], "image_size": list(self.size),
                 # the network size the run validates at: FlowEstimator's default for it
                 "input_size": list(self.size),
                 "validation": self.last_val, "trainer": "semarflow train"}
+        if self.ema is not None:
+            meta["weights"] = {"ema_decay": self.ema.decay, "ema_updates": self.ema.updates}
+        return meta
 
     def _save_model(self, path: Path, extra: dict[str, Any] | None = None) -> None:
         meta = self._metadata()
         meta.update(extra or {})
-        save_checkpoint(path, self.mcfg, self.model.state_dict(), meta)
+        save_checkpoint(path, self.mcfg, self.exported_model.state_dict(), meta)
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -422,6 +436,7 @@ class Trainer:
             "rank": self.rank,
             "best": self.best,
             "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
+            **({"ema": self.ema.state_dict()} if self.ema is not None else {}),
             "optimizer": self.optimizer.state_dict(),
             "scaler": self.scaler.state_dict(),
             "rng": capture_rng(self.gen),
@@ -458,6 +473,10 @@ class Trainer:
         self.model.load_state_dict({k: v.float() for k, v in st["model"].items()})
         self.iteration = int(st["iteration"])
         self.best = st["best"]
+        if self.ema is not None and "ema" in st:
+            self.ema.load_state_dict(st["ema"])
+        # else (a run that had no average, or a weights-only snapshot): the average starts
+        # from the weights just loaded, at the next step
         if st.get("partial"):  # a committed snapshot (training.run_snapshot): weights only;
             # Adam's moments and the occluder cache start empty and refill within iterations
             reseed(int(self.cfg["seed"]) * 1_000_003 + self.iteration, self.gen, self.rank)
