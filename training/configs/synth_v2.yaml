@@ -9,6 +9,10 @@
 # peak learning rate of 1e-4: at 4e-4 (v1's) the forward-backward visible fraction fell
 # from 0.35 to 0.05 within 400 iterations, starving the unsupervised terms (pilot and a
 # first start of this run, docs/results.md).
+# The long run (training/long_run/) rendered generator-1 scenes until iteration 800 and
+# generator-2 scenes since (`--set data.stages.0.dataset.generator=2` at that resume), and
+# averages its weights (optim.ema_decay, what it validates and exports) since 1,200: the
+# values below are what a new run uses from the start.
 # Resume with `semarflow train --resume RUN`; the schedule spans all 40,000 iterations, so
 # resuming never restarts the learning rate. Commands: docs/training.md.
 base: base_kitti.yaml
@@ -25,13 +29,14 @@ data:
   stages:
     - start: 0
       dataset: {type: synthetic, num_pairs: 20000, seed_offset: 0, noise: true,
-                cache_dir: runs/synth_cache}
+                generator: 2, cache_dir: runs/synth_cache}
   val:
     - {name: synth_val, type: synthetic, num_pairs: 16, seed_offset: 1000000, noise: false,
        cache_dir: runs/synth_cache}
 optim:
   iters: 40000
   batch_size: 2
+  ema_decay: 0.995   # export the average of the last ~200 iterations' weights
   lr:
     - {start: 0, type: onecycle, max_lr: 1.0e-4, pct_start: 0.02}
 loss:
