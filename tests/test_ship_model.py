@@ -5,7 +5,7 @@ import yaml
 
 from semarflow_core.checkpoint import load_checkpoint
 from semarflow_core.estimator import DEFAULT_CHECKPOINT
-from training.ship_model import _inherited_phases, trained_on
+from training.ship_model import _inherited_phases, config_changes, trained_on
 
 
 def _phase(run: str, supervised: float, generator: int | None) -> dict:
@@ -26,6 +26,21 @@ def test_trained_on_names_generators_and_supervised_phases():
     assert "generator 1 and 2" in text
     assert "supervised multi-scale EPE on the generator's exact flow in gen2" in text
     assert "p1" not in text.split("flow in")[1]
+    assert "moving average" not in text
+    both[-1]["weights"] = {"ema_decay": 0.995, "ema_updates": 300}
+    assert trained_on(both).endswith("moving average (decay 0.995, a window of about 200 "
+                                     "iterations) kept over the last 300 iterations of gen2")
+
+
+def test_config_changes_at_resumes_are_recorded(tmp_path):
+    log = tmp_path / "train.log"
+    log.write_text("# start at iteration 0 / 9\nit 1 loss=1\n"
+                   "# resumed at iteration 800 with --set data.stages.0.dataset.generator=2\n"
+                   "# start at iteration 800 / 9\n# resumed at iteration 900\n"
+                   "# resumed at iteration 1200 with --set optim.ema_decay=0.995\n")
+    assert config_changes(log) == ["iteration 800 with --set data.stages.0.dataset.generator=2",
+                                   "iteration 1200 with --set optim.ema_decay=0.995"]
+    assert config_changes(tmp_path / "none.log") == []
 
 
 def test_phases_of_the_starting_checkpoint_come_first(tmp_path):

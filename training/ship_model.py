@@ -36,8 +36,24 @@ def _phase(run_dir: Path) -> dict[str, Any]:
               "type": s["dataset"].get("type"),
               "generator": int(s["dataset"].get("generator", 1))}
              for s in cfg["data"]["stages"]]
-    return {"run": run_dir.name, "iterations": int(meta["iteration"]), "config": cfg,
-            "train_data": seeds, "validation": meta.get("validation", {})}
+    phase = {"run": run_dir.name, "iterations": int(meta["iteration"]), "config": cfg,
+             "train_data": seeds, "validation": meta.get("validation", {})}
+    if "weights" in meta:  # the run exported a moving average (optim.ema_decay)
+        phase["weights"] = meta["weights"]
+    changes = config_changes(run_dir / "train.log")
+    if changes:  # config.yaml is the config at the end; these say what changed when
+        phase["config_changes"] = changes
+    return phase
+
+
+def config_changes(train_log: Path) -> list[str]:
+    """The run's resumes that changed its config (`# resumed at iteration N with --set
+    ...` lines of train.log), in order."""
+    if not train_log.is_file():
+        return []
+    return [line.split("resumed at ", 1)[1].strip()
+            for line in train_log.read_text().splitlines()
+            if line.startswith("#") and "resumed at iteration" in line and "--set" in line]
 
 
 def _inherited_phases(run_dir: Path) -> list[dict[str, Any]]:
@@ -66,8 +82,12 @@ def trained_on(phases: list[dict[str, Any]]) -> str:
     signal = ("unsupervised (the paper's passes)" if not sup else
               "unsupervised (the paper's passes) in every phase, plus a supervised "
               f"multi-scale EPE on the generator's exact flow in {', '.join(sup)}")
+    avg = phases[-1].get("weights")
+    weights = (f"; the shipped weights are the moving average (decay {avg['ema_decay']}, a "
+               f"window of about {round(1 / (1 - avg['ema_decay']))} iterations) kept over "
+               f"the last {avg['ema_updates']} iterations of {phases[-1]['run']}" if avg else "")
     return (f"procedural street scenes (training.synth, generator "
-            f"{' and '.join(map(str, gens))}), {signal}")
+            f"{' and '.join(map(str, gens))}), {signal}{weights}")
 
 
 def main() -> int:
