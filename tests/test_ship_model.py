@@ -30,6 +30,8 @@ def test_trained_on_names_generators_and_supervised_phases():
     both[-1]["weights"] = {"ema_decay": 0.995, "ema_updates": 300}
     assert trained_on(both).endswith("moving average (decay 0.995, a window of about 200 "
                                      "iterations) kept over the last 300 iterations of gen2")
+    both[-1]["weights"] = {"mean_of_iterations": [1000, 1100]}
+    assert trained_on(both).endswith("the mean of gen2's weights at iterations 1000 and 1100")
 
 
 def test_config_changes_at_resumes_are_recorded(tmp_path):

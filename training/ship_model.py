@@ -2,7 +2,8 @@
 
     python -m training.ship_model RUN_DIR [RUN_DIR ...] --report REPORT.json [--out PATH]
 
-Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` and writes them (fp32,
+Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` (or of ``--weights``, e.g.
+a mean of its checkpoints written by ``training.average_weights``) and writes them (fp32,
 our checkpoint format, atomically) to `semarflow_core/weights/semarflow_synth.pt` with
 metadata: the resolved recipe of every run (a run continued from another with
 ``model.init`` is a phase of the same training, and the phases recorded in the checkpoint
@@ -28,9 +29,11 @@ from semarflow_core.estimator import DEFAULT_CHECKPOINT
 SUMMARY_KEYS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg", "seconds_per_pair")
 
 
-def _phase(run_dir: Path) -> dict[str, Any]:
+def _phase(run_dir: Path, weights: Path | None = None) -> dict[str, Any]:
+    """One run as a phase of the training; `weights`: the checkpoint of it that ships
+    (default its last.pt), whose iteration and averaging are recorded."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    meta = load_checkpoint(run_dir / "checkpoints" / "last.pt").metadata
+    meta = load_checkpoint(weights or run_dir / "checkpoints" / "last.pt").metadata
     seeds = [{"first_seed": int(s["dataset"].get("seed_offset", 0)),
               "pairs": int(s["dataset"].get("num_pairs", 0)),
               "type": s["dataset"].get("type"),
@@ -38,8 +41,10 @@ def _phase(run_dir: Path) -> dict[str, Any]:
              for s in cfg["data"]["stages"]]
     phase = {"run": run_dir.name, "iterations": int(meta["iteration"]), "config": cfg,
              "train_data": seeds, "validation": meta.get("validation", {})}
-    if "weights" in meta:  # the run exported a moving average (optim.ema_decay)
+    if "weights" in meta:  # a moving average (optim.ema_decay) or a mean of checkpoints
         phase["weights"] = meta["weights"]
+    if "averaged_from" in meta:
+        phase["averaged_from"] = meta["averaged_from"]
     changes = config_changes(run_dir / "train.log")
     if changes:  # config.yaml is the config at the end; these say what changed when
         phase["config_changes"] = changes
@@ -82,12 +87,21 @@ def trained_on(phases: list[dict[str, Any]]) -> str:
     signal = ("unsupervised (the paper's passes)" if not sup else
               "unsupervised (the paper's passes) in every phase, plus a supervised "
               f"multi-scale EPE on the generator's exact flow in {', '.join(sup)}")
-    avg = phases[-1].get("weights")
-    weights = (f"; the shipped weights are the moving average (decay {avg['ema_decay']}, a "
-               f"window of about {round(1 / (1 - avg['ema_decay']))} iterations) kept over "
-               f"the last {avg['ema_updates']} iterations of {phases[-1]['run']}" if avg else "")
     return (f"procedural street scenes (training.synth, generator "
-            f"{' and '.join(map(str, gens))}), {signal}{weights}")
+            f"{' and '.join(map(str, gens))}), {signal}{_weights_text(phases[-1])}")
+
+
+def _weights_text(phase: dict[str, Any]) -> str:
+    """How the shipped weights were taken from the last phase, when not as trained."""
+    avg = phase.get("weights") or {}
+    if "ema_decay" in avg:
+        return (f"; the shipped weights are the moving average (decay {avg['ema_decay']}, a "
+                f"window of about {round(1 / (1 - avg['ema_decay']))} iterations) kept over "
+                f"the last {avg['ema_updates']} iterations of {phase['run']}")
+    if "mean_of_iterations" in avg:
+        its = " and ".join(str(i) for i in avg["mean_of_iterations"])
+        return f"; the shipped weights are the mean of {phase['run']}'s weights at iterations {its}"
+    return ""
 
 
 def main() -> int:
@@ -96,14 +110,20 @@ def main() -> int:
     parser.add_argument("--report", type=Path, required=True,
                         help="JSON written by benchmarks/accuracy_synth_val.py --out")
     parser.add_argument("--method", help="row of the report holding this model's numbers")
+    parser.add_argument("--weights", type=Path,
+                        help="checkpoint of the last run whose weights ship (default its "
+                             "checkpoints/last.pt), e.g. a mean written by "
+                             "training.average_weights")
     parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
     parser.add_argument("--input-size", metavar="HxW",
                         help="network size FlowEstimator and the node use by default for this "
                              "model (default: the '@HxW' of --method, else the training size)")
     args = parser.parse_args()
 
-    phases = _inherited_phases(args.runs[0]) + [_phase(r) for r in args.runs]
-    last = load_checkpoint(args.runs[-1] / "checkpoints" / "last.pt")
+    weights = args.weights or args.runs[-1] / "checkpoints" / "last.pt"
+    phases = (_inherited_phases(args.runs[0]) + [_phase(r) for r in args.runs[:-1]]
+              + [_phase(args.runs[-1], weights)])
+    last = load_checkpoint(weights)
     report = json.loads(args.report.read_text())
     rows = report["results"]
     method = args.method or next(k for k in rows if k.startswith("SemARFlow"))
