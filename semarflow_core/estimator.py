@@ -63,7 +63,7 @@ DEFAULT_INPUT_SIZE = (256, 832)  # the paper's KITTI network size
 
 def recommended_input_size(ckpt: Checkpoint) -> tuple[int, int]:
     """The network size a checkpoint is best run at: its metadata's `input_size` (written
-    by `training.ship_model`; the bundled model was trained and scores best at 128 x 384),
+    by `training.ship_model`; the bundled model's is 256 x 832, where it was trained),
     else the paper's 256 x 832."""
     size = ckpt.metadata.get("input_size") if isinstance(ckpt.metadata, dict) else None
     try:

@@ -14,7 +14,7 @@ from semarflow_core.checkpoint import load_checkpoint
 from semarflow_ros.cli import main
 
 SIZE = "64x128"
-FAST = ["--set", "data.size=[64,128]", "--set", "optim.batch_size=1",
+FAST = ["--set", "data.size=[64,128]", "--set", "data.crop=null", "--set", "optim.batch_size=1",
         "--set", "run.val_every=1", "--set", "sem_aug.cache_size=4", "--no-progress"]
 
 

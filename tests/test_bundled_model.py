@@ -25,8 +25,8 @@ def test_bundled_checkpoint_is_the_final_variant_with_provenance():
 
 def test_bundled_model_runs_at_its_recommended_size_by_default():
     meta = load_checkpoint(DEFAULT_CHECKPOINT).metadata
-    assert FlowEstimator(device="cpu").input_size == tuple(meta["input_size"]) == (128, 384)
-    assert FlowEstimator(device="cpu", input_size=(256, 832)).input_size == (256, 832)
+    assert FlowEstimator(device="cpu").input_size == tuple(meta["input_size"]) == (256, 832)
+    assert FlowEstimator(device="cpu", input_size=(128, 384)).input_size == (128, 384)
 
 
 def test_default_estimator_uses_the_bundled_model():
@@ -47,9 +47,9 @@ def test_bundled_model_estimates_real_motion_on_unseen_scenes():
     from semarflow_core.metrics import evaluate_pair
     from training.synth import render_pair
 
-    est = FlowEstimator(device="cpu", input_size=(128, 384))
+    est = FlowEstimator(device="cpu", engine="torch", precision="fp32")  # at its 256 x 832
     epe = {"model": [], "zero": [], "wrong_semantics": []}
-    scenes = [render_pair(1_000_000 + k, size=(128, 384), noise=False) for k in range(3)]
+    scenes = [render_pair(1_000_000 + k, size=(256, 832), noise=False) for k in range(3)]
     for k, d in enumerate(scenes):
         other = scenes[(k + 1) % len(scenes)]
         gt, valid = d["flow_occ"], d["valid_occ"]

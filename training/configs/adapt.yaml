@@ -11,14 +11,19 @@
 #   semarflow train training/configs/adapt.yaml --out runs/adapt \
 #     --set data.stages.0.dataset.root=DATA_TRAIN --set data.val.0.root=DATA_VAL
 # Constant learning rate after a short warm-up, so every checkpoint along the way is a
-# usable model (stop whenever the score stops improving); 300 iterations are about an hour
-# of a 2-core CPU in bf16 (docs/training.md); lengthen with --set optim.iters=N.
+# usable model (stop whenever the score stops improving), and the checkpoints hold the
+# moving average of the weights (optim.ema_decay: a window of about 50 iterations), which
+# calms the checkpoint-to-checkpoint swings of a high constant rate; lengthen with
+# --set optim.iters=N. Frames at the bundled model's 256 x 832, trained on random
+# 128 x 384 crops (the pixel scale it infers at, a quarter of the cost per iteration);
+# validated and exported at 256 x 832.
 base: base_kitti.yaml
 name: adapt
 seed: 0
 model: {variant: final, init: semarflow_core/weights/semarflow_synth.pt}
 data:
-  size: [128, 384]   # the bundled model's training size
+  size: [256, 832]   # the bundled model's size: validation and the exported input_size
+  crop: [128, 384]   # training crops of it
   workers: 1
   stages:
     - start: 0
@@ -28,6 +33,7 @@ data:
 optim:
   iters: 300
   batch_size: 2
+  ema_decay: 0.98
   lr:
     - {start: 0, type: constant, lr: 2.0e-5}
     - {start: 10, type: constant, lr: 1.0e-4}
