@@ -54,6 +54,7 @@ optim:
   - 0.999
   weight_decay: 1.0e-06
   grad_clip: 10.0
+  ema_decay: 0.995
   lr:
   - start: 0
     type: onecycle
