@@ -71,8 +71,9 @@ def save_checkpoint(path: str | Path, config: ModelConfig, state_dict: dict[str,
     return path
 
 
-def _safe_torch_load(path: Path) -> Any:
+def safe_torch_load(path: str | Path) -> Any:
     """torch.load(weights_only=True) with every failure turned into a CheckpointError."""
+    path = Path(path)
     if not path.exists():
         raise CheckpointError(f"checkpoint not found: {path}")
     if not path.is_file():
@@ -124,8 +125,11 @@ def describe_mismatch(want: dict[str, tuple[int, ...]], state_dict: dict[str, An
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Load and validate one of our checkpoints (see module docstring)."""
-    path = Path(path)
-    obj = _safe_torch_load(path)
+    return checkpoint_from_payload(safe_torch_load(path), Path(path))
+
+
+def checkpoint_from_payload(obj: Any, path: Path) -> Checkpoint:
+    """Validate what `safe_torch_load(path)` returned as one of our checkpoints."""
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
         if isinstance(obj, dict) and "state_dict" in obj:
             raise CheckpointError(
@@ -165,7 +169,7 @@ def detect_variant(state_dict: dict[str, Any]) -> ModelConfig:
 def convert_official(path: str | Path) -> Checkpoint:
     """Read a released `model_ckpt.pth.tar` (a dict with 'state_dict') into a Checkpoint."""
     path = Path(path)
-    obj = _safe_torch_load(path)
+    obj = safe_torch_load(path)
     if isinstance(obj, dict) and obj.get("format") == FORMAT:
         raise CheckpointError(f"{path}: already a semarflow checkpoint (nothing to convert)")
     sd = obj.get("state_dict", obj) if isinstance(obj, dict) else None

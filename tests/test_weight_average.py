@@ -1,15 +1,20 @@
 """The moving average of the weights (optim.ema_decay): the recurrence, what is exported
 and validated, exact resume, and what a long-run snapshot carries."""
 
+import json
+from contextlib import nullcontext
+
 import pytest
 import torch
 from _training_data import make_benchmark, make_sequences, tiny_config
 
 from semarflow_core.checkpoint import load_checkpoint
 from semarflow_core.errors import InputError
+from semarflow_core.model import one_hot_labels
 from training.config import resolve
 from training.run_snapshot import save_snapshot
 from training.trainer import run_training
+from training.validation import build_val_set, evaluate_sets
 from training.weight_average import WeightEMA
 
 
@@ -49,9 +54,22 @@ def test_average_is_exported_validated_and_resumed_exactly(tmp_path):
         assert torch.equal(tensor, state["ema"][f"module.{name}"]), name
     assert any(not torch.equal(t, state["model"][n])  # ... not the trained weights
                for n, t in last.state_dict.items())
-    # validation scored the exported (averaged) weights: best.pt is one of them
-    best = load_checkpoint(ckpts / "best.pt")
-    assert best.metadata["weights"]["ema_updates"] in (2, 4)
+    # validation scored the exported (averaged) weights: re-scoring last.pt's weights on
+    # the same set gives the validation logged at the last step, the trained ones do not
+    logged = [json.loads(line) for line in (tmp_path / "ref" / "metrics.jsonl").read_text()
+              .splitlines() if '"validation"' in line][-1]
+    assert logged["iteration"] == 4
+    spec = {k: v for k, v in cfg["data"]["val"][0].items() if k != "name"}
+    val_sets = [("bench", build_val_set(spec, tuple(cfg["data"]["size"])))]
+
+    def rescored(state):
+        model = last.build_model()
+        model.load_state_dict(state)
+        return evaluate_sets(model, val_sets, torch.device("cpu"), nullcontext, one_hot_labels)
+
+    key = "bench/EPE_all"
+    assert rescored(last.state_dict)[key] == pytest.approx(logged["validation"][key], rel=1e-5)
+    assert rescored(state["model"])[key] != pytest.approx(logged["validation"][key], rel=1e-5)
 
     # stopped at 2 and resumed: the same average at 4 as the uninterrupted run
     run_training(cfg, tmp_path / "cut", max_iters=2)

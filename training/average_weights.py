@@ -16,38 +16,34 @@ refused without --force, and OUT must not be one of the sources.
 from __future__ import annotations
 
 import argparse
-import pickle
 import sys
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from semarflow_core.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from semarflow_core.checkpoint import (
+    Checkpoint,
+    checkpoint_from_payload,
+    safe_torch_load,
+    save_checkpoint,
+)
 from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.model import ModelConfig
+from training.run_snapshot import is_snapshot
 
 
 def load_weights(path: str | Path) -> Checkpoint:
     """One of our checkpoints, or a long-run snapshot as a checkpoint (its iteration in
-    the metadata)."""
+    the metadata). The file is read once."""
     path = Path(path)
-    try:
-        return load_checkpoint(path)
-    except CheckpointError as exc:
-        not_ours = exc
-    try:
-        snap = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
-            zipfile.BadZipFile):
-        snap = None  # not a snapshot either: the checkpoint error says why
-    if not (isinstance(snap, dict) and snap.get("partial") and "model" in snap):
-        raise not_ours
-    return Checkpoint(ModelConfig.from_dict(snap["model_config"]),
+    obj = safe_torch_load(path)
+    if not is_snapshot(obj):
+        return checkpoint_from_payload(obj, path)
+    return Checkpoint(ModelConfig.from_dict(obj["model_config"]),
                       {k: v.float() if v.is_floating_point() else v
-                       for k, v in snap["model"].items()},
-                      {"iteration": int(snap["iteration"]), "snapshot": True})
+                       for k, v in obj["model"].items()},
+                      {"iteration": int(obj["iteration"]), "snapshot": True})
 
 
 def average(sources: list[Checkpoint]) -> dict[str, torch.Tensor]:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from semarflow_core.checkpoint import safe_torch_load
 from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.fileutil import atomic_write
 
@@ -38,6 +39,11 @@ def _carried_weights(state: dict) -> dict[str, torch.Tensor]:
         return state["model"]
     return {k.removeprefix("module."): v for k, v in state["ema"].items()
             if k.startswith("module.")}
+
+
+def is_snapshot(obj: object) -> bool:
+    """Whether a loaded file is a snapshot written by `save_snapshot`."""
+    return isinstance(obj, dict) and bool(obj.get("partial")) and "model" in obj
 
 
 def save_snapshot(run_dir: str | Path, dest: str | Path) -> Path:
@@ -73,10 +79,9 @@ def restore_snapshot(src: str | Path, run_dir: str | Path) -> int:
     if run_dir.exists():
         raise InputError(f"{run_dir}: exists; resume it with `semarflow train --resume "
                          f"{run_dir}` or restore into a new directory")
-    try:
-        snap = torch.load(src / SNAPSHOT, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated or foreign file
-        raise CheckpointError(f"{src / SNAPSHOT}: cannot load snapshot ({exc})") from exc
+    snap = safe_torch_load(src / SNAPSHOT)  # truncated or foreign: a CheckpointError
+    if not is_snapshot(snap):
+        raise CheckpointError(f"{src / SNAPSHOT}: not a run snapshot")
     tmp_dir = run_dir.with_name(run_dir.name + ".restoring")
     shutil.rmtree(tmp_dir, ignore_errors=True)
     (tmp_dir / "checkpoints").mkdir(parents=True)

@@ -29,11 +29,12 @@ from semarflow_core.estimator import DEFAULT_CHECKPOINT
 SUMMARY_KEYS = ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_fg", "Fl_bg", "seconds_per_pair")
 
 
-def _phase(run_dir: Path, weights: Path | None = None) -> dict[str, Any]:
-    """One run as a phase of the training; `weights`: the checkpoint of it that ships
-    (default its last.pt), whose iteration and averaging are recorded."""
+def _phase(run_dir: Path, meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One run as a phase of the training; `meta`: the metadata of the checkpoint of it
+    that ships (default its last.pt's), whose iteration and averaging are recorded."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    meta = load_checkpoint(weights or run_dir / "checkpoints" / "last.pt").metadata
+    if meta is None:
+        meta = load_checkpoint(run_dir / "checkpoints" / "last.pt").metadata
     seeds = [{"first_seed": int(s["dataset"].get("seed_offset", 0)),
               "pairs": int(s["dataset"].get("num_pairs", 0)),
               "type": s["dataset"].get("type"),
@@ -120,10 +121,9 @@ def main() -> int:
                              "model (default: the '@HxW' of --method, else the training size)")
     args = parser.parse_args()
 
-    weights = args.weights or args.runs[-1] / "checkpoints" / "last.pt"
+    last = load_checkpoint(args.weights or args.runs[-1] / "checkpoints" / "last.pt")
     phases = (_inherited_phases(args.runs[0]) + [_phase(r) for r in args.runs[:-1]]
-              + [_phase(args.runs[-1], weights)])
-    last = load_checkpoint(weights)
+              + [_phase(args.runs[-1], last.metadata)])
     report = json.loads(args.report.read_text())
     rows = report["results"]
     method = args.method or next(k for k in rows if k.startswith("SemARFlow"))
