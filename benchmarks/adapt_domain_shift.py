@@ -66,6 +66,11 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--jobs", type=int, default=2, help="render processes")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    help="extra `semarflow adapt --set` overrides")
+    p.add_argument("--config", type=Path, default=None,
+                   help="adapt recipe (default: the command's, training/configs/adapt.yaml)")
+    p.add_argument("--run-name", default="run",
+                   help="run directory under WORK; its report is WORK/report.json for "
+                        "'run', WORK/report_<name>.json otherwise (compare recipes)")
     p.add_argument("--report-only", action="store_true",
                    help="score an existing WORK/run without training")
     return p.parse_args()
@@ -155,15 +160,17 @@ def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, li
 
 # ------------------------------------------------------------------------ adapting
 def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: float) -> None:
-    run = args.work / "run"
+    run = args.work / args.run_name
     cmd = [sys.executable, "-m", "semarflow_ros.cli", "adapt", *map(str, bags["train"]),
            *[a for b in bags["val"] for a in ("--val-bag", str(b))], "--out", str(run),
            "--max-iters", "100000", "--set", "optim.iters=100000",
            "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
            "--set", f"run.val_every={args.every}", "--no-progress"]
+    if args.config is not None:
+        cmd += ["--config", str(args.config)]
     for o in args.overrides:
         cmd += ["--set", o]
-    log = args.work / "adapt.log"
+    log = args.work / ("adapt.log" if args.run_name == "run" else f"adapt_{args.run_name}.log")
     print(f"adapting for {minutes:g} min (log: {log}) ...", flush=True)
     with open(log, "a") as fh:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
@@ -222,7 +229,7 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
 
     from semarflow_core.checkpoint import load_checkpoint
 
-    run, test = args.work / "run", args.work / "test"
+    run, test = args.work / args.run_name, args.work / "test"
     t0 = (run / "config.yaml").stat().st_mtime
     kept = sorted(run.glob("checkpoints/iter_*.pt"))
     elapsed = {int(p.stem.split("_")[1]): p.stat().st_mtime - t0 for p in kept}
@@ -258,7 +265,8 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
     out = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "load_avg_at_report": os.getloadavg()},
-        "domain": domain_of(args).to_dict(), "bundled": base, "after": at,
+        "domain": domain_of(args).to_dict(), "recipe": str(args.config or "adapt.yaml"),
+        "bundled": base, "after": at,
         "best_pt": {"iteration": best_it, **rows.get(best_it, {}),
                     "picked_by": best_meta.get("best"),
                     "EPE_vs_best_checkpoint_pct": 100 * (rows[best_it]["EPE_all"] / best_epe - 1)
@@ -269,7 +277,8 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
                    "test_EPE": rows[s]["EPE_all"], "minutes": rows[s]["minutes"]}
                   for s in steps],
     }
-    with atomic_write(args.work / "report.json") as tmp:
+    name = "report.json" if args.run_name == "run" else f"report_{args.run_name}.json"
+    with atomic_write(args.work / name) as tmp:
         tmp.write_text(json.dumps(out, indent=2))
     print("\n| model | minutes | iterations | s/it | EPE_all | Fl_all | EPE change |")
     print("|---|---|---|---|---|---|---|")
@@ -293,7 +302,7 @@ def main() -> int:
     marks = [float(v) for v in args.minutes.split(",")]
     args.work.mkdir(parents=True, exist_ok=True)
     bags = render_data(args, domain_of(args))
-    if not args.report_only and not (args.work / "run" / "checkpoints").is_dir():
+    if not args.report_only and not (args.work / args.run_name / "checkpoints").is_dir():
         run_adapt(args, bags, max(marks))
     report(args, marks)
     return 0

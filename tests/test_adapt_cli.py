@@ -146,3 +146,29 @@ def test_train_runs_the_same_recipe_with_overrides(adapted, tmp_path, monkeypatc
     assert [v["iteration"] for v in vals] == [0, 1]
     assert "own_val/census_fb" in vals[-1]["validation"]
     assert (out / "checkpoints" / "best.pt").is_file()
+
+
+def test_anchored_recipe_mixes_the_bags_with_synthetic_ground_truth(bags, tmp_path,
+                                                                     monkeypatch):
+    """--config adapt_anchored.yaml: adapt points the mixture's `sequences` part at the
+    converted bags and renders the synthetic anchor into the user's cache."""
+    import yaml
+
+    from semarflow_ros.commands.adapt import RECIPE
+
+    _, paths = bags
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    run = tmp_path / "anchored"
+    assert main(["adapt", *map(str, paths), "--out", str(run), "--max-iters", "2",
+                 "--config", str(RECIPE.with_name("adapt_anchored.yaml")), *FAST,
+                 "--set", "data.stages.0.dataset.datasets.1.num_pairs=2",
+                 "--set", "run.log_every=1"]) == 0
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    own, synth = cfg["data"]["stages"][0]["dataset"]["datasets"]
+    assert own["root"] == str((run / "data" / "train").resolve())
+    assert synth["cache_dir"] == str(tmp_path / "xdg" / "semarflow" / "synth")
+    assert len(list((tmp_path / "xdg" / "semarflow" / "synth").rglob("*.npz"))) >= 1
+    recs = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()
+            if '"loss/total"' in line]
+    assert len(recs) == 2 and all("loss/supervised" in r and "loss/photo" in r for r in recs)
+    assert (run / "checkpoints" / "best.pt").is_file()

@@ -458,9 +458,7 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
     kind = spec.get("type")
     try:
         if kind == "concat" and not validation:
-            parts = [build_dataset(d, size, semantics, flow_gt=flow_gt)
-                     for d in spec["datasets"]]
-            return ConcatPairs(parts)
+            return _build_concat(spec, size, semantics, flow_gt)
         if kind == "synthetic":
             return SyntheticPairs(size, num_pairs=int(spec.get("num_pairs", 100000)),
                                   seed_offset=int(spec.get("seed_offset", 0)),
@@ -479,6 +477,52 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
         raise DatasetError(f"dataset {kind!r}: missing option {exc}") from None
 
 
+def _build_concat(spec: dict[str, Any], size, semantics: str, flow_gt: bool) -> Dataset:
+    """``type: concat``: the parts one after the other, or mixed in the shares of
+    ``fractions``. With the supervised loss on (`flow_gt`), parts without dense ground truth
+    are allowed beside at least one that has it (the synthetic anchor of an adaptation to
+    unlabelled frames): their pairs carry an all-invalid ground truth, so only the
+    unsupervised terms learn from them."""
+    specs = spec["datasets"]
+    if not isinstance(specs, list) or not specs:
+        raise DatasetError("dataset 'concat': datasets must be a non-empty list")
+    labelled = [isinstance(d, dict) and d.get("type") in GT_TRAIN_TYPES for d in specs]
+    if flow_gt and not any(labelled):
+        raise DatasetError("dataset 'concat': loss.supervised needs at least one part with "
+                           f"dense ground truth (type {' or '.join(GT_TRAIN_TYPES)})")
+    parts = []
+    for d, has_gt in zip(specs, labelled):
+        part = build_dataset(d, size, semantics, flow_gt=flow_gt and has_gt)
+        parts.append(Unlabelled(part) if flow_gt and not has_gt else part)
+    fractions = spec.get("fractions")
+    if fractions is None:
+        return ConcatPairs(parts)
+    return MixedPairs(parts, fractions)
+
+
+GT_TRAIN_TYPES = ("synthetic",)
+
+
+class Unlabelled(Dataset):
+    """A training set without ground truth inside a supervised mixture: its items get zero
+    flow marked invalid everywhere (``flow``, ``valid_occ``), which the supervised loss
+    ignores (it averages over valid pixels)."""
+
+    def __init__(self, dataset: Dataset) -> None:
+        self.dataset = dataset
+        self.has_semantics = getattr(dataset, "has_semantics", False)
+        self.name = getattr(dataset, "name", "?")
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        item = dict(self.dataset[idx])
+        h, w = item["img1"].shape[-2:]
+        item.update(flow=np.zeros((h, w, 2), np.float32), valid_occ=np.zeros((h, w), bool))
+        return item
+
+
 class ConcatPairs(torch.utils.data.ConcatDataset):
     """Several training datasets as one (``type: concat``, ``datasets: [...]``)."""
 
@@ -486,3 +530,46 @@ class ConcatPairs(torch.utils.data.ConcatDataset):
         super().__init__(parts)
         self.has_semantics = all(getattr(p, "has_semantics", False) for p in parts)
         self.name = "+".join(getattr(p, "name", "?") for p in parts)
+
+
+class MixedPairs(Dataset):
+    """Several training datasets drawn in fixed shares (``concat`` with ``fractions``).
+
+    An epoch of the training stream is a permutation of this set, so part i supplies
+    ``fractions[i]`` of every epoch whatever its length: each part gets a virtual length
+    in proportion to its share, long enough that the part whose pairs run out first is
+    seen whole once, and virtual index j of part i is its pair ``j % len(part)``.
+    """
+
+    def __init__(self, parts: list[Dataset], fractions: list[float]) -> None:
+        try:
+            shares = [float(f) for f in fractions]
+        except (TypeError, ValueError):
+            raise DatasetError(f"dataset 'concat': fractions must be numbers, got {fractions!r}"
+                               ) from None
+        if len(shares) != len(parts) or any(f <= 0 for f in shares):
+            raise DatasetError(f"dataset 'concat': fractions needs one positive share per "
+                               f"dataset ({len(parts)}), got {fractions!r}")
+        total = sum(shares)
+        shares = [f / total for f in shares]
+        epoch = max(len(p) / f for p, f in zip(parts, shares))
+        self.parts = parts
+        self.lengths = [max(1, round(f * epoch)) for f in shares]
+        self.offsets = np.cumsum([0, *self.lengths])
+        self.has_semantics = all(getattr(p, "has_semantics", False) for p in parts)
+        self.name = "+".join(f"{getattr(p, 'name', '?')} ({f:.0%})"
+                             for p, f in zip(parts, shares))
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def part_of(self, idx: int) -> tuple[int, int]:
+        """(part, index within the part) of virtual index `idx`."""
+        if not 0 <= idx < len(self):
+            raise IndexError(idx)
+        part = int(np.searchsorted(self.offsets, idx, side="right")) - 1
+        return part, (idx - int(self.offsets[part])) % len(self.parts[part])
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        part, j = self.part_of(int(idx))
+        return self.parts[part][j]

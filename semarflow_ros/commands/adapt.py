@@ -162,8 +162,8 @@ def run(args: argparse.Namespace) -> int:
         overrides.append("run.progress=false")
     done = _finished_iteration(run_dir)
     if done is None:  # a fresh run (or one stopped before its first checkpoint)
-        paths = [f"model.init={ckpt}", f"data.stages.0.dataset.root={data.train_root.resolve()}",
-                 f"data.val.0.root={data.val_root.resolve()}"]
+        paths = [f"model.init={ckpt}", *_recipe_paths(load_config(args.config, overrides),
+                                                        data.train_root, data.val_root)]
         cfg = load_config(args.config, paths + overrides)
         target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
         print(f"adapting {ckpt.name} on {len(data.train_bags)} bag(s), validating on "
@@ -183,6 +183,43 @@ def run(args: argparse.Namespace) -> int:
     _stamp_input_size(run_dir, [int(v) for v in cfg["data"]["size"]])
     _report(run_dir, result, cfg)
     return 0
+
+
+def _recipe_paths(cfg: dict[str, Any], train_root: Path, val_root: Path) -> list[str]:
+    """`--set` overrides that point the recipe at the converted bags: the first stage's
+    ``sequences`` dataset (itself, or a part of a ``concat`` mixture such as the synthetic
+    anchor's) and the first validation set; a synthetic part without a cache directory
+    gets the user's render cache (rendering costs about a second per pair, reused by
+    every later run)."""
+    from semarflow_core.errors import InputError
+
+    stage = cfg["data"]["stages"][0]["dataset"]
+    if stage.get("type") == "sequences":
+        keys = {"data.stages.0.dataset.root": train_root.resolve()}
+    elif stage.get("type") == "concat":
+        keys = {}
+        for i, part in enumerate(stage.get("datasets") or []):
+            prefix = f"data.stages.0.dataset.datasets.{i}"
+            if part.get("type") == "sequences" and not keys:
+                keys[f"{prefix}.root"] = train_root.resolve()
+            elif part.get("type") == "synthetic" and not part.get("cache_dir"):
+                keys[f"{prefix}.cache_dir"] = synth_cache_dir()
+        if not any(k.endswith(".root") for k in keys):
+            raise InputError("the adapt recipe's data.stages.0 concat has no 'sequences' part "
+                             "for the converted bags")
+    else:
+        raise InputError("the adapt recipe's data.stages.0.dataset must be 'sequences' or a "
+                         f"'concat' holding one, got {stage.get('type')!r}")
+    keys["data.val.0.root"] = val_root.resolve()
+    return [f"{k}={v}" for k, v in keys.items()]
+
+
+def synth_cache_dir() -> Path:
+    """Where `adapt` caches rendered synthetic pairs: $XDG_CACHE_HOME/semarflow/synth."""
+    import os
+
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "semarflow" / "synth"
 
 
 def _stamp_input_size(run_dir: Path, size: list[int]) -> None:
