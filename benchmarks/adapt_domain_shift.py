@@ -40,6 +40,7 @@ from accuracy_synth_val import evaluate
 
 from semarflow_core.dataset_layout import FlowBenchmarkLayout, frame_name
 from semarflow_core.fileutil import atomic_write
+from training.nogt_validation import SCORE_KEYS
 from training.synth import CaptureDomain
 
 SEEDS = {"train": 500_000, "val": 510_000, "test": 520_000}  # outside synth's training
@@ -71,6 +72,9 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--run-name", default="run",
                    help="run directory under WORK; its report is WORK/report.json for "
                         "'run', WORK/report_<name>.json otherwise (compare recipes)")
+    p.add_argument("--rescore-nogt", action="store_true",
+                   help="recompute the no-GT scores of every kept checkpoint (cached), e.g. "
+                        "for a run logged before a score existed")
     p.add_argument("--report-only", action="store_true",
                    help="score an existing WORK/run without training")
     return p.parse_args()
@@ -224,6 +228,36 @@ def bundled_nogt(run: Path) -> dict:
                          limit=int(cfg["run"]["val_max_pairs"]))
 
 
+def rescore_nogt(run: Path) -> dict[int, dict]:
+    """The no-GT scores of every kept checkpoint (and the starting model, step 0) on the
+    held-out bags, recomputed with the current `evaluate_nogt` (a run logged before a score
+    existed gets it too); cached in RUN/nogt_rescored.json."""
+    import torch
+
+    from semarflow_core.checkpoint import load_checkpoint
+    from semarflow_core.model import one_hot_labels
+    from training.config import load_config
+    from training.nogt_validation import build_nogt_dataset, evaluate_nogt
+
+    cache = run / "nogt_rescored.json"
+    done = {int(k): v for k, v in json.loads(cache.read_text()).items()} if cache.is_file() else {}
+    cfg = load_config(run / "config.yaml")
+    spec = dict(cfg["data"]["val"][0])
+    spec.pop("name", None)
+    ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
+    ckpts = {0: Path(cfg["model"]["init"]),
+             **{int(p.stem.split("_")[1]): p for p in run.glob("checkpoints/iter_*.pt")}}
+    for it, path in sorted(ckpts.items()):
+        if it in done:
+            continue
+        model = load_checkpoint(path).build_model()
+        done[it] = evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels,
+                                 limit=int(cfg["run"]["val_max_pairs"]))
+        with atomic_write(cache) as tmp:
+            tmp.write_text(json.dumps(done, indent=1))
+    return done
+
+
 def report(args: argparse.Namespace, marks: list[float]) -> dict:
     from scipy.stats import spearmanr
 
@@ -245,9 +279,17 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
             vals[rec["iteration"]] = {k.split("/", 1)[1]: v for k, v in rec["validation"].items()}
     if 0 not in vals:  # a recipe without run.val_at_start
         vals[0] = bundled_nogt(run)
+    if args.rescore_nogt:
+        for it, res in rescore_nogt(run).items():
+            vals.setdefault(it, {}).update({k: res[k] for k in SCORE_KEYS})
     steps = sorted(set(vals) & set(rows))
     nogt = [vals[s]["census_fb"] for s in steps]
     rho_test = spearmanr(nogt, [rows[s]["EPE_all"] for s in steps]).statistic
+    # every no-GT score against test EPE (fb_pass negated: higher is better)
+    rho_by_score = {k: float(spearmanr([vals[s][k] * (-1 if k == "fb_pass" else 1)
+                                        for s in steps],
+                                       [rows[s]["EPE_all"] for s in steps]).statistic)
+                    for k in SCORE_KEYS if all(k in vals[s] for s in steps)}
     rho_val = (spearmanr(nogt, [vals[s]["EPE_all"] for s in steps]).statistic
                if all("EPE_all" in vals[s] for s in steps) else None)
     best_meta = load_checkpoint(run / "checkpoints" / "best.pt").metadata
@@ -272,8 +314,10 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
                     "EPE_vs_best_checkpoint_pct": 100 * (rows[best_it]["EPE_all"] / best_epe - 1)
                     if best_it in rows else None},
         "spearman_nogt_vs_test_EPE": rho_test, "spearman_nogt_vs_val_EPE": rho_val,
+        "spearman_by_score_vs_test_EPE": rho_by_score,
         "steps": [{"iteration": s, "census_fb": vals[s]["census_fb"],
-                   "fb_pass": vals[s]["fb_pass"], "val_EPE": vals[s].get("EPE_all"),
+                   "fb_pass": vals[s]["fb_pass"], "hidden_epe": vals[s].get("hidden_epe"),
+                   "val_EPE": vals[s].get("EPE_all"),
                    "test_EPE": rows[s]["EPE_all"], "minutes": rows[s]["minutes"]}
                   for s in steps],
     }
@@ -294,6 +338,9 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
     print(f"\nSpearman(no-GT census_fb, test EPE) over {len(steps)} validation steps: "
           f"{rho_test:.3f}" + (f"; vs held-out-bag EPE: {rho_val:.3f}" if rho_val is not None
                                 else ""))
+    if rho_by_score:
+        print("Spearman of each no-GT score vs test EPE: " +
+              ", ".join(f"{k} {v:.3f}" for k, v in rho_by_score.items()))
     return out
 
 

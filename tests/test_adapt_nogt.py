@@ -14,6 +14,8 @@ from training.nogt_validation import (
     build_nogt_dataset,
     evaluate_nogt,
     gt_flow_path,
+    hidden_match_sums,
+    hide_patches,
     pair_score,
     scored_indices,
 )
@@ -84,7 +86,9 @@ def test_nogt_dataset_and_evaluation_with_ground_truth_beside(tmp_path):
     torch.manual_seed(0)
     model = build_model(ModelConfig.from_name("final"))
     res = evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels)
-    assert set(res) == {"census_fb", "fb_pass", "pairs", "EPE_all", "Fl_all", "gt_pairs"}
+    assert set(res) == {"census_fb", "fb_pass", "hidden_epe", "pairs", "EPE_all", "Fl_all",
+                        "gt_pairs"}
+    assert res["hidden_epe"] >= 0.0
     assert res["pairs"] == 2 and res["gt_pairs"] == 2
     assert 0.0 <= res["fb_pass"] <= 1.0 and res["census_fb"] >= 0.0
     # a random network predicts ~no motion: EPE is about the true 2 px
@@ -98,3 +102,33 @@ def test_scored_indices_spread_over_the_set():
     assert scored_indices(5, 0) == [0, 1, 2, 3, 4]
     assert scored_indices(100, 3) == [0, 50, 99]  # linspace 0, 49.5, 99 rounded
     assert scored_indices(2, 8) == [0, 1]
+
+
+def test_hidden_patches_cover_frame_two_with_its_own_content_reproducibly():
+    img2, sem2 = _textured(50, 80, seed=2), torch.randint(0, 19, (1, 50, 80))
+    a, sa, cov = hide_patches(img2, sem2, seed=5)
+    b, _, cov_b = hide_patches(img2, sem2, seed=5)
+    assert torch.equal(a, b) and torch.equal(cov, cov_b)  # the same for every model scored
+    assert not torch.equal(hide_patches(img2, sem2, seed=6)[2], cov)
+    inside = cov[0, 0].bool()
+    assert 0 < inside.float().mean() <= 4 / 40 + 1e-6  # 4 patches of 1/5 x 1/8
+    assert torch.equal(a[..., ~inside], img2[..., ~inside])  # only the patches change
+    assert not torch.equal(a[..., inside], img2[..., inside])
+    assert torch.equal(sa[0][~inside], sem2[0][~inside])
+
+
+def test_hidden_epe_measures_the_flow_change_where_the_match_is_covered():
+    h, w = 40, 64
+    flow = torch.zeros(1, 2, h, w)
+    flow[:, 0] = 4.0  # every pixel matches 4 px to the right
+    covered = torch.zeros(1, 1, h, w)
+    covered[..., 10:20, 24:40] = 1.0
+    passing = torch.ones(1, 1, h, w)
+    same, n = hidden_match_sums(flow, flow.clone(), passing, covered)
+    assert same == 0.0 and n == pytest.approx(10 * 16, abs=10)  # frame-1 x in [20, 36)
+    moved = flow.clone()
+    moved[:, 1] += 3.0  # under the patches the flow now points 3 px down
+    d, m = hidden_match_sums(flow, moved, passing, covered)
+    assert d / m == pytest.approx(3.0)
+    # pixels failing the forward-backward check are not scored
+    assert hidden_match_sums(flow, moved, torch.zeros_like(passing), covered)[1] == 0.0

@@ -57,3 +57,19 @@ def test_phases_of_the_starting_checkpoint_come_first(tmp_path):
         _inherited_phases(run)
     (run / "config.yaml").write_text(yaml.safe_dump({"model": {"variant": "final"}}))
     assert _inherited_phases(run) == []
+
+
+def test_a_replaced_start_checkpoint_is_refused_and_init_from_names_the_real_one(tmp_path):
+    from semarflow_core.checkpoint import save_checkpoint
+
+    bundled = load_checkpoint(DEFAULT_CHECKPOINT)
+    shipped_runs = tuple(p["run"] for p in bundled.metadata["phases"])
+    run = tmp_path / shipped_runs[-1]  # the bundled model's last run, shipped again later
+    run.mkdir()
+    (run / "config.yaml").write_text(yaml.safe_dump({"model": {"init": str(DEFAULT_CHECKPOINT)}}))
+    with pytest.raises(SystemExit, match="already records run"):
+        _inherited_phases(run, shipped_runs=(run.name,))
+    start = tmp_path / "start.pt"  # the checkpoint that run really started from
+    save_checkpoint(start, bundled.config, bundled.state_dict,
+                    {"phases": bundled.metadata["phases"][:-1]})
+    assert _inherited_phases(run, start, (run.name,)) == bundled.metadata["phases"][:-1]

@@ -1,6 +1,7 @@
 """Package a training checkpoint as the bundled default model, with its provenance.
 
     python -m training.ship_model RUN_DIR [RUN_DIR ...] --report REPORT.json [--out PATH]
+        [--weights CKPT] [--init-from CKPT]
 
 Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` (or of ``--weights``, e.g.
 a mean of its checkpoints written by ``training.average_weights``) and writes them (fp32,
@@ -62,18 +63,28 @@ def config_changes(train_log: Path) -> list[str]:
             if line.startswith("#") and "resumed at iteration" in line and "--set" in line]
 
 
-def _inherited_phases(run_dir: Path) -> list[dict[str, Any]]:
-    """The phases recorded in the checkpoint the first run started from (`model.init`),
-    so a model fine-tuned from the bundled one keeps its whole history."""
+def _inherited_phases(run_dir: Path, init_from: Path | None = None,
+                      shipped_runs: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """The phases recorded in the checkpoint the first run started from (`init_from`, by
+    default its `model.init`), so a model fine-tuned from the bundled one keeps its whole
+    history. Refuses a start checkpoint whose history already holds one of the runs being
+    shipped: the file at `model.init` was replaced since (e.g. by an earlier shipping of
+    the same run), and the run's own start must be given with --init-from."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    init = (cfg.get("model") or {}).get("init")
+    init = init_from or (cfg.get("model") or {}).get("init")
     if not init:
         return []
     path = Path(init)
     if not path.is_file():
         raise SystemExit(f"error: {run_dir} started from {init}, which is not here: its "
-                         "training history cannot be recorded")
-    return list(load_checkpoint(path).metadata.get("phases", []))
+                         "training history cannot be recorded (give it with --init-from)")
+    phases = list(load_checkpoint(path).metadata.get("phases", []))
+    again = sorted({p.get("run") for p in phases} & set(shipped_runs))
+    if again:
+        raise SystemExit(f"error: {path} already records run(s) {', '.join(again)}: it is not "
+                         f"the checkpoint {run_dir} started from (replaced since?); give "
+                         "that one with --init-from")
+    return phases
 
 
 def _is_supervised(phase: dict[str, Any]) -> bool:
@@ -115,6 +126,11 @@ def main() -> int:
                         help="checkpoint of the last run whose weights ship (default its "
                              "checkpoints/last.pt), e.g. a mean written by "
                              "training.average_weights")
+    parser.add_argument("--init-from", type=Path, metavar="CKPT",
+                        help="the checkpoint the first run started from, whose history comes "
+                             "first (default: its model.init; needed once that file has been "
+                             "replaced, e.g. `git show REV:semarflow_core/weights/"
+                             "semarflow_synth.pt > start.pt`)")
     parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
     parser.add_argument("--input-size", metavar="HxW",
                         help="network size FlowEstimator and the node use by default for this "
@@ -122,7 +138,9 @@ def main() -> int:
     args = parser.parse_args()
 
     last = load_checkpoint(args.weights or args.runs[-1] / "checkpoints" / "last.pt")
-    phases = (_inherited_phases(args.runs[0]) + [_phase(r) for r in args.runs[:-1]]
+    names = tuple(r.name for r in args.runs)
+    phases = (_inherited_phases(args.runs[0], args.init_from, names)
+              + [_phase(r) for r in args.runs[:-1]]
               + [_phase(args.runs[-1], last.metadata)])
     report = json.loads(args.report.read_text())
     rows = report["results"]
