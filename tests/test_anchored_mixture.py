@@ -108,3 +108,23 @@ def test_anchored_run_trains_both_losses_on_a_mixture(tmp_path):
     assert len(recs) == 4
     assert all(np.isfinite(r["loss/supervised"]) and np.isfinite(r["loss/photo"]) for r in recs)
     assert any(r["loss/supervised"] > 0 for r in recs)
+
+
+def test_synthetic_pairs_through_another_camera_render_and_cache_apart(tmp_path):
+    from training.datasets import SyntheticPairs
+
+    spec = {"type": "synthetic", "num_pairs": 1, "seed_offset": 3, "noise": False,
+            "cache_dir": str(tmp_path)}
+    default = build_dataset(spec, SIZE, flow_gt=True)
+    wide = build_dataset({**spec, "camera": {"focal_scale": 0.7, "camera_height": 2.3}},
+                         SIZE, flow_gt=True)
+    a, b = default[0], wide[0]
+    assert isinstance(wide, SyntheticPairs) and wide.cache_dir != default.cache_dir
+    assert not torch.equal(a["img1"], b["img1"]) and not np.array_equal(a["flow"], b["flow"])
+    assert wide.cache_dir.name.endswith("-cam-0.7-2.3-0")
+    assert len(list(wide.cache_dir.glob("*.npz"))) == 1  # cached, apart from the default's
+    assert build_dataset({**spec, "camera": {"focal_scale": 1.0}}, SIZE).domain is None
+    with pytest.raises(DatasetError, match="camera takes"):
+        build_dataset({**spec, "camera": {"fov": 90}}, SIZE)
+    with pytest.raises(DatasetError, match="focal scale"):
+        build_dataset({**spec, "camera": {"focal_scale": 9}}, SIZE)

@@ -284,7 +284,7 @@ class SyntheticPairs(Dataset):
     def __init__(self, size, num_pairs: int = 100000, seed_offset: int = 0,
                  noise: bool = True, with_gt: bool = False,
                  cache_dir: str | Path | None = None, evaluation: bool | None = None,
-                 generator: int = 1) -> None:
+                 generator: int = 1, camera: dict[str, float] | None = None) -> None:
         try:
             from training.synth import check_training_seeds, generator_name, render_pair
         except ImportError as exc:
@@ -310,8 +310,10 @@ class SyntheticPairs(Dataset):
         except Exception as exc:
             raise DatasetError(f"synthetic dataset: {exc}") from None
         self.generator = generator
-        # one sub-directory per generator version: a changed renderer never reuses old pairs
-        self.cache_dir = Path(cache_dir) / version if cache_dir else None
+        self.domain, camera_tag = _camera_domain(camera)
+        # one sub-directory per generator version (a changed renderer never reuses old
+        # pairs) and per camera geometry
+        self.cache_dir = Path(cache_dir) / (version + camera_tag) if cache_dir else None
         if self.cache_dir is not None:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
         self.name = f"synthetic[{seed_offset}:{seed_offset + num_pairs}]"
@@ -342,7 +344,8 @@ class SyntheticPairs(Dataset):
                     return {k: z[k] for k in keys}
             except (OSError, ValueError, KeyError):
                 pass  # a damaged cache entry is rendered again
-        d = self.render(seed, size=self.size, noise=self.noise, generator=self.generator)
+        d = self.render(seed, size=self.size, noise=self.noise, generator=self.generator,
+                        domain=self.domain)
         d = {k: np.asarray(d[k]) for k in keys}
         if path is not None:
             from semarflow_core.fileutil import atomic_write
@@ -360,6 +363,33 @@ class SyntheticPairs(Dataset):
                         valid_noc=d["valid_noc"].astype(bool),
                         obj_map=d["obj_map"] > 0, sem_orig=d["sem1"])
         return item
+
+
+CAMERA_KEYS = ("focal_scale", "camera_height", "pitch_deg")
+
+
+def _camera_domain(camera: dict[str, float] | None) -> tuple[Any, str]:
+    """The capture domain of a synthetic set's ``camera`` option (the rig's geometry only:
+    `focal_scale` = fx / (0.58 W), `camera_height` in metres, `pitch_deg` nose down; see
+    training.synth.domain) and the cache sub-directory suffix that keeps its pairs apart;
+    (None, "") for the default camera."""
+    if not camera:
+        return None, ""
+    from training.synth import CaptureDomain
+
+    if not isinstance(camera, dict) or set(camera) - set(CAMERA_KEYS):
+        raise DatasetError(f"synthetic dataset: camera takes {', '.join(CAMERA_KEYS)}, "
+                           f"got {camera!r}")
+    try:
+        dom = CaptureDomain(**{k: float(v) for k, v in camera.items()})
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"synthetic dataset: camera {camera!r}: {exc}") from None
+    except InputError as exc:  # a value out of its range
+        raise DatasetError(f"synthetic dataset: {exc}") from None
+    if dom.is_default:
+        return None, ""
+    tag = "-cam-" + "-".join(f"{getattr(dom, k):g}" for k in CAMERA_KEYS)
+    return dom, tag
 
 
 # -------------------------------------------------------------- validation datasets
@@ -464,7 +494,8 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
                                   seed_offset=int(spec.get("seed_offset", 0)),
                                   noise=bool(spec.get("noise", not validation)),
                                   with_gt=validation or flow_gt, cache_dir=spec.get("cache_dir"),
-                                  evaluation=validation, generator=spec.get("generator", 1))
+                                  evaluation=validation, generator=spec.get("generator", 1),
+                                  camera=spec.get("camera"))
         if flow_gt:
             raise DatasetError(f"dataset {kind!r} has no dense ground truth for training: "
                                "loss.supervised needs a 'synthetic' training dataset")
