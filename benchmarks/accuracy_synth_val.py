@@ -199,14 +199,21 @@ def paired_difference(a: dict, b: dict, key: str, resamples: int = 10000,
     return {"mean": float(d.mean()), "lo": float(lo), "hi": float(hi), "pairs": len(ids)}
 
 
-def compare_lines(rows: dict[str, dict], specs: list[str]) -> list[str]:
-    """One line per 'A:B' spec: paired differences with bootstrap intervals."""
-    out = []
+def check_compare_names(names: list[str], specs: list[str]) -> None:
+    """Exit with the valid names when an 'A:B' spec names a method that is not there."""
     for spec in specs:
         a, sep, b = spec.partition(":")
-        if not sep or a not in rows or b not in rows:
+        if not sep or a not in names or b not in names:
             raise SystemExit(f"error: --compare {spec!r}: want 'A:B' with A and B among "
-                             f"{sorted(rows)}")
+                             f"{sorted(names)}")
+
+
+def compare_lines(rows: dict[str, dict], specs: list[str]) -> list[str]:
+    """One line per 'A:B' spec: paired differences with bootstrap intervals."""
+    check_compare_names(list(rows), specs)
+    out = []
+    for spec in specs:
+        a, _, b = spec.partition(":")
         parts = []
         for key in PER_PAIR:
             r = paired_difference(rows[a], rows[b], key)
@@ -311,13 +318,13 @@ def main() -> int:
                             methods[f"{name}{tag} {prec}{label}"] = (fn, sem)
         else:
             raise SystemExit(f"error: unknown method {m!r}")
+    check_compare_names(list(methods), args.compare)  # a typo fails now, not after the run
     rows = {}
     for name, (fn, sem) in methods.items():
         rows[name] = evaluate(layout, fn, args.limit, sem)
         print(f"{name}: EPE_all {rows[name]['EPE_all']:.3f}  Fl_all {rows[name]['Fl_all']:.2f}",
               flush=True)
     print()
-    print_tables(rows, args.per_class, args.compare)
     if args.out:
         report = {"benchmark": str(args.bench), "pairs": len(layout.pair_ids()[: args.limit]),
                   "camera": layout.image_dir,
@@ -325,6 +332,7 @@ def main() -> int:
                              f"{torch.get_num_threads()} threads", "results": rows}
         with atomic_write(args.out) as tmp:
             Path(tmp).write_text(json.dumps(report, indent=2, sort_keys=True))
+    print_tables(rows, args.per_class, args.compare)
     return 0
 
 

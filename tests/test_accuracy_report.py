@@ -120,6 +120,12 @@ def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
     true, shuffled, blank = (rows[names[m]]["EPE_all"] for m in ("true", "shuffled", "blank"))
     assert abs(true - shuffled) > 1e-4 and abs(true - blank) > 1e-4
     assert _run(str(bench), "--semantics", "wrong").returncode == 2
+    # a --compare naming no method of the run fails before anything is evaluated
+    late = tmp_path / "late.json"
+    proc = _run(str(bench), "--methods", "zero", "--compare", "zero flow:m shuffled",
+                "--out", str(late))
+    assert proc.returncode == 1 and "want 'A:B'" in proc.stderr and "zero flow" in proc.stderr
+    assert "EPE_all" not in proc.stdout and not late.exists()
 
 
 def _kitti2012_like(root: Path) -> None:
