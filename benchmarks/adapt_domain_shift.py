@@ -25,6 +25,7 @@ honest minutes (docs/training.md, "Adapting to your camera").
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -163,9 +164,24 @@ def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, li
 
 
 # ------------------------------------------------------------------------ adapting
+def start_checkpoint(args: argparse.Namespace) -> Path:
+    """The weights the run starts from, kept beside it (WORK/<run>_start.pt, a copy of the
+    bundled model when the run began): step 0 of the report stays that model after the
+    bundled file is replaced."""
+    return args.work / f"{args.run_name}_start.pt"
+
+
 def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: float) -> None:
+    import shutil
+
+    from semarflow_core.estimator import DEFAULT_CHECKPOINT
+
     run = args.work / args.run_name
+    start = start_checkpoint(args)
+    if not start.is_file():
+        shutil.copyfile(DEFAULT_CHECKPOINT, start)
     cmd = [sys.executable, "-m", "semarflow_ros.cli", "adapt", *map(str, bags["train"]),
+           "--checkpoint", str(start),
            *[a for b in bags["val"] for a in ("--val-bag", str(b))], "--out", str(run),
            "--max-iters", "100000", "--set", "optim.iters=100000",
            "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
@@ -210,8 +226,8 @@ def score(ckpt: Path | None, test: Path) -> dict:
     return {k: res[k] for k in ("EPE_all", "Fl_all", "EPE_noc", "Fl_noc", "pairs")}
 
 
-def bundled_nogt(run: Path) -> dict:
-    """The no-GT score (and GT EPE) of the bundled model on the held-out bags: step 0."""
+def bundled_nogt(run: Path, start: Path) -> dict:
+    """The no-GT score (and GT EPE) of the starting model on the held-out bags: step 0."""
     import torch
 
     from semarflow_core.checkpoint import load_checkpoint
@@ -222,13 +238,13 @@ def bundled_nogt(run: Path) -> dict:
     cfg = load_config(run / "config.yaml")
     spec = dict(cfg["data"]["val"][0])
     spec.pop("name", None)
-    model = load_checkpoint(cfg["model"]["init"]).build_model()
+    model = load_checkpoint(start).build_model()
     ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
     return evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels,
                          limit=int(cfg["run"]["val_max_pairs"]))
 
 
-def rescore_nogt(run: Path) -> dict[int, dict]:
+def rescore_nogt(run: Path, start: Path) -> dict[int, dict]:
     """The no-GT scores of every kept checkpoint (and the starting model, step 0) on the
     held-out bags, recomputed with the current `evaluate_nogt` (a run logged before a score
     existed gets it too); cached in RUN/nogt_rescored.json."""
@@ -245,7 +261,7 @@ def rescore_nogt(run: Path) -> dict[int, dict]:
     spec = dict(cfg["data"]["val"][0])
     spec.pop("name", None)
     ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
-    ckpts = {0: Path(cfg["model"]["init"]),
+    ckpts = {0: start,
              **{int(p.stem.split("_")[1]): p for p in run.glob("checkpoints/iter_*.pt")}}
     for it, path in sorted(ckpts.items()):
         if it in done:
@@ -262,25 +278,40 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
     from scipy.stats import spearmanr
 
     from semarflow_core.checkpoint import load_checkpoint
+    from training.config import load_config
 
     run, test = args.work / args.run_name, args.work / "test"
     t0 = (run / "config.yaml").stat().st_mtime
     kept = sorted(run.glob("checkpoints/iter_*.pt"))
     elapsed = {int(p.stem.split("_")[1]): p.stat().st_mtime - t0 for p in kept}
     print(f"scoring the bundled model and {len(kept)} checkpoints on {test} ...", flush=True)
-    rows = {0: {"minutes": 0.0, **score(None, test)}}
+    cache = run / "test_scores.json"  # by checkpoint content: a rerun scores only new ones
+    scores = json.loads(cache.read_text()) if cache.is_file() else {}
+
+    def cached_score(ckpt: Path) -> dict:
+        key = hashlib.sha1(ckpt.read_bytes()).hexdigest()
+        if key not in scores:
+            scores[key] = score(ckpt, test)
+            with atomic_write(cache) as tmp:
+                tmp.write_text(json.dumps(scores, indent=1))
+        return scores[key]
+
+    start = start_checkpoint(args)
+    if not start.is_file():  # a run from before the copy was kept: its model.init
+        start = Path(load_config(run / "config.yaml")["model"]["init"])
+    rows = {0: {"minutes": 0.0, **cached_score(start)}}
     for p in kept:
         it = int(p.stem.split("_")[1])
-        rows[it] = {"minutes": elapsed[it] / 60, **score(p, test)}
+        rows[it] = {"minutes": elapsed[it] / 60, **cached_score(p)}
     vals = {}
     for line in (run / "metrics.jsonl").read_text().splitlines():
         rec = json.loads(line)
         if "validation" in rec:
             vals[rec["iteration"]] = {k.split("/", 1)[1]: v for k, v in rec["validation"].items()}
     if 0 not in vals:  # a recipe without run.val_at_start
-        vals[0] = bundled_nogt(run)
+        vals[0] = bundled_nogt(run, start)
     if args.rescore_nogt:
-        for it, res in rescore_nogt(run).items():
+        for it, res in rescore_nogt(run, start).items():
             vals.setdefault(it, {}).update({k: res[k] for k in SCORE_KEYS})
     steps = sorted(set(vals) & set(rows))
     nogt = [vals[s]["census_fb"] for s in steps]
