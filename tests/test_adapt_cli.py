@@ -171,4 +171,7 @@ def test_anchored_recipe_mixes_the_bags_with_synthetic_ground_truth(bags, tmp_pa
     recs = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()
             if '"loss/total"' in line]
     assert len(recs) == 2 and all("loss/supervised" in r and "loss/photo" in r for r in recs)
-    assert (run / "checkpoints" / "best.pt").is_file()
+    scores = [v["validation"]["own_val/hidden_epe"] for v in _validations(run)]
+    assert len(scores) == 3 and all(s >= 0 for s in scores)  # the start and both iterations
+    best = load_checkpoint(run / "checkpoints" / "best.pt")
+    assert best.metadata["best"] == {"own_val/hidden_epe": min(scores)}

@@ -244,7 +244,7 @@ def _report(run_dir: Path, result: dict[str, Any], cfg: dict[str, Any]) -> None:
     best = run_dir / "checkpoints" / "best.pt"
     val = result["validation"]
     shown = " ".join(f"{k}={v:.4g}" for k, v in val.items()
-                     if k.endswith(("census_fb", "fb_pass", "EPE_all", "Fl_all")))
+                     if k.endswith(("census_fb", "fb_pass", "hidden_epe", "EPE_all", "Fl_all")))
     print(f"run {run_dir}: {result['iteration']} iterations {shown}".rstrip())
     start = _start_score(run_dir)
     if start:
@@ -265,5 +265,5 @@ def _start_score(run_dir: Path) -> dict[str, float]:
         rec = json.loads(line)
         if rec.get("iteration") == 0 and "validation" in rec:
             return {k: v for k, v in rec["validation"].items()
-                    if k.endswith(("census_fb", "fb_pass", "EPE_all", "Fl_all"))}
+                    if k.endswith(("census_fb", "fb_pass", "hidden_epe", "EPE_all", "Fl_all"))}
     return {}
