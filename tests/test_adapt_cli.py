@@ -61,11 +61,12 @@ def test_bags_in_best_checkpoint_out_with_nogt_and_gt_scores(adapted):
         assert 0 < res["own_val/census_fb"] < 1 and 0 < res["own_val/fb_pass"] <= 1
         assert res["own_val/gt_pairs"] == 2 and res["own_val/EPE_all"] > 0
     best = load_checkpoint(run / "checkpoints" / "best.pt")
-    scores = [v["validation"]["own_val/census_fb"] for v in vals]
-    assert best.metadata["best"] == {"own_val/census_fb": min(scores)}
+    scores = [v["validation"]["own_val/hidden_epe"] for v in vals]
+    assert all(s >= 0 for s in scores)
+    assert best.metadata["best"] == {"own_val/hidden_epe": min(scores)}
     assert best.metadata["iteration"] == int(np.argmin(scores))
     cfg = (run / "config.yaml").read_text()
-    assert "semarflow_synth.pt" in cfg and "census_fb" in cfg  # fine-tuned the bundled model
+    assert "semarflow_synth.pt" in cfg and "hidden_epe" in cfg  # fine-tuned the bundled model
     assert any((run / "tb").iterdir())
 
 

@@ -3,7 +3,8 @@
 # on converted bags with the paper's unsupervised passes from the first iteration: census
 # loss with forward-backward occlusion, the AR pass and semantic augmentation. Validation
 # needs no ground truth: the census error of the warped second frame on pixels passing the
-# forward-backward check (training/nogt_validation.py) on held-out bags picks best.pt.
+# forward-backward check, the passing fraction, and the flow change where the match is
+# hidden (training/nogt_validation.py) on held-out bags; the last picks best.pt.
 #
 # `semarflow adapt BAG ... --out RUN` fills in the paths below (RUN/data/train,
 # RUN/data/val, the checkpoint); to run the same recipe with `semarflow train`, point them
@@ -50,6 +51,7 @@ run:
   val_every: 25
   val_max_pairs: 16
   val_at_start: true # score the starting model too: best.pt is never worse by the score
-  best_metric: census_fb
+  best_metric: hidden_epe  # within 0-2.4 % of the best checkpoint by test EPE in all three
+                          # benchmark runs, census_fb 7.6-12.5 % (docs/training.md)
   log_every: 5
   image_every: 50

@@ -22,8 +22,3 @@ data:
           - {type: synthetic, generator: 2, num_pairs: 5000, seed_offset: 0}
 loss:
   supervised: {weight: 1.0}   # robust multi-scale EPE, PWC-Net level weights (base_kitti)
-run:
-  # best.pt by the flow change where the match is hidden: in both anchored runs of the
-  # domain-shift benchmark it picked the checkpoint with the lowest test EPE, census_fb
-  # ones 7.6 % and 12.5 % worse (docs/training.md, "Adapting to your camera")
-  best_metric: hidden_epe
