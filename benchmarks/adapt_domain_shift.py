@@ -226,8 +226,10 @@ def score(ckpt: Path | None, test: Path) -> dict:
     return {k: res[k] for k in ("EPE_all", "Fl_all", "EPE_noc", "Fl_noc", "pairs")}
 
 
-def bundled_nogt(run: Path, start: Path) -> dict:
-    """The no-GT score (and GT EPE) of the starting model on the held-out bags: step 0."""
+def nogt_scorer(run: Path):
+    """A function checkpoint path -> the no-GT scores (and GT EPE) of that model on the
+    run's held-out bags, as its validation measures them (first validation set, its
+    run.val_max_pairs)."""
     import torch
 
     from semarflow_core.checkpoint import load_checkpoint
@@ -238,37 +240,25 @@ def bundled_nogt(run: Path, start: Path) -> dict:
     cfg = load_config(run / "config.yaml")
     spec = dict(cfg["data"]["val"][0])
     spec.pop("name", None)
-    model = load_checkpoint(start).build_model()
     ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
-    return evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels,
-                         limit=int(cfg["run"]["val_max_pairs"]))
+    limit = int(cfg["run"]["val_max_pairs"])
+    return lambda path: evaluate_nogt(load_checkpoint(path).build_model(), ds,
+                                      torch.device("cpu"), one_hot_labels, limit=limit)
 
 
 def rescore_nogt(run: Path, start: Path) -> dict[int, dict]:
     """The no-GT scores of every kept checkpoint (and the starting model, step 0) on the
     held-out bags, recomputed with the current `evaluate_nogt` (a run logged before a score
     existed gets it too); cached in RUN/nogt_rescored.json."""
-    import torch
-
-    from semarflow_core.checkpoint import load_checkpoint
-    from semarflow_core.model import one_hot_labels
-    from training.config import load_config
-    from training.nogt_validation import build_nogt_dataset, evaluate_nogt
-
     cache = run / "nogt_rescored.json"
     done = {int(k): v for k, v in json.loads(cache.read_text()).items()} if cache.is_file() else {}
-    cfg = load_config(run / "config.yaml")
-    spec = dict(cfg["data"]["val"][0])
-    spec.pop("name", None)
-    ds = build_nogt_dataset(spec, tuple(cfg["data"]["size"]))
+    scorer = nogt_scorer(run)
     ckpts = {0: start,
              **{int(p.stem.split("_")[1]): p for p in run.glob("checkpoints/iter_*.pt")}}
     for it, path in sorted(ckpts.items()):
         if it in done:
             continue
-        model = load_checkpoint(path).build_model()
-        done[it] = evaluate_nogt(model, ds, torch.device("cpu"), one_hot_labels,
-                                 limit=int(cfg["run"]["val_max_pairs"]))
+        done[it] = scorer(path)
         with atomic_write(cache) as tmp:
             tmp.write_text(json.dumps(done, indent=1))
     return done
@@ -309,7 +299,7 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
         if "validation" in rec:
             vals[rec["iteration"]] = {k.split("/", 1)[1]: v for k, v in rec["validation"].items()}
     if 0 not in vals:  # a recipe without run.val_at_start
-        vals[0] = bundled_nogt(run, start)
+        vals[0] = nogt_scorer(run)(start)
     if args.rescore_nogt:
         for it, res in rescore_nogt(run, start).items():
             vals.setdefault(it, {}).update({k: res[k] for k in SCORE_KEYS})

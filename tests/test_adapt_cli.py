@@ -158,6 +158,7 @@ def test_anchored_recipe_mixes_the_bags_with_synthetic_ground_truth(bags, tmp_pa
     from semarflow_ros.commands.adapt import RECIPE
 
     _, paths = bags
+    monkeypatch.delenv("SEMARFLOW_CACHE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     run = tmp_path / "anchored"
     assert main(["adapt", *map(str, paths), "--out", str(run), "--max-iters", "2",
@@ -176,3 +177,22 @@ def test_anchored_recipe_mixes_the_bags_with_synthetic_ground_truth(bags, tmp_pa
     assert len(scores) == 3 and all(s >= 0 for s in scores)  # the start and both iterations
     best = load_checkpoint(run / "checkpoints" / "best.pt")
     assert best.metadata["best"] == {"own_val/hidden_epe": min(scores)}
+
+
+def test_recipe_paths_find_the_bags_part_wherever_it_stands_in_the_mixture(tmp_path,
+                                                                          monkeypatch):
+    from semarflow_core.errors import InputError
+    from semarflow_ros.commands.adapt import _recipe_paths, synth_cache_dir
+
+    monkeypatch.setenv("SEMARFLOW_CACHE", str(tmp_path / "cache"))
+    synth, seqs = {"type": "synthetic"}, {"type": "sequences", "root": "x"}
+    cfg = {"data": {"stages": [{"dataset": {"type": "concat", "datasets": [synth, seqs]}}]}}
+    train, val = tmp_path / "train", tmp_path / "val"
+    assert _recipe_paths(cfg, train, val) == [
+        f"data.stages.0.dataset.datasets.0.cache_dir={tmp_path / 'cache' / 'synth'}",
+        f"data.stages.0.dataset.datasets.1.root={train.resolve()}",
+        f"data.val.0.root={val.resolve()}"]
+    assert synth_cache_dir() == tmp_path / "cache" / "synth"
+    cfg["data"]["stages"][0]["dataset"]["datasets"] = [synth]
+    with pytest.raises(InputError, match="no 'sequences' part"):
+        _recipe_paths(cfg, train, val)

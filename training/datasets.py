@@ -508,6 +508,9 @@ def build_dataset(spec: dict[str, Any], size, semantics: str = "optional",
         raise DatasetError(f"dataset {kind!r}: missing option {exc}") from None
 
 
+GT_TRAIN_TYPES = ("synthetic",)  # training datasets that carry dense ground truth
+
+
 def _build_concat(spec: dict[str, Any], size, semantics: str, flow_gt: bool) -> Dataset:
     """``type: concat``: the parts one after the other, or mixed in the shares of
     ``fractions``. With the supervised loss on (`flow_gt`), parts without dense ground truth
@@ -529,9 +532,6 @@ def _build_concat(spec: dict[str, Any], size, semantics: str, flow_gt: bool) -> 
     if fractions is None:
         return ConcatPairs(parts)
     return MixedPairs(parts, fractions)
-
-
-GT_TRAIN_TYPES = ("synthetic",)
 
 
 class Unlabelled(Dataset):

@@ -103,15 +103,18 @@ def build_nogt_dataset(spec: dict[str, Any], size: tuple[int, int]) -> NoGTSeque
 
 @torch.no_grad()
 def pair_score(img1: torch.Tensor, img2: torch.Tensor, flow12: torch.Tensor,
-               flow21: torch.Tensor) -> tuple[float, float, float]:
+               flow21: torch.Tensor, passing: torch.Tensor | None = None
+               ) -> tuple[float, float, float]:
     """Sums over one batch: (census distance on passing pixels, passing pixels, pixels).
 
     img1, img2: B x 3 x H x W in [0, 1]; flow12, flow21: B x 2 x h x w (the images are
-    area-resized to the flow's size, as the photometric loss does)."""
+    area-resized to the flow's size, as the photometric loss does); `passing`: the
+    forward-backward check's pass mask of these flows when the caller has it already."""
     flow12, flow21 = flow12.float(), flow21.float()
     size = tuple(flow12.shape[-2:])
     i1, i2 = resize_area(img1.float(), size), resize_area(img2.float(), size)
-    passing = 1.0 - occlusion_fb(flow12, flow21)
+    if passing is None:
+        passing = 1.0 - occlusion_fb(flow12, flow21)
     interior = torch.zeros_like(passing)
     interior[..., 1:-1, 1:-1] = 1.0
     mask = passing * interior
@@ -179,12 +182,13 @@ def evaluate_nogt(model: torch.nn.Module, ds: Dataset, device: torch.device,
         with autocast():
             out = model(img1, img2, one_hot(s1), one_hot(s2), with_backward=True)
         f12, f21 = out["flows_fw"][0].float(), out["flows_bw"][0].float()
-        c, p, n = pair_score(img1, img2, f12, f21)
+        consistent = 1.0 - occlusion_fb(f12, f21)
+        c, p, n = pair_score(img1, img2, f12, f21, consistent)
         census, passing, pixels = census + c, passing + p, pixels + n
         hid2, hsem2, covered = hide_patches(img2, s2, seed=i)
         with autocast():
             hidden = model(img1, hid2, one_hot(s1), one_hot(hsem2))["flows_fw"][0].float()
-        d, m = hidden_match_sums(f12, hidden, 1.0 - occlusion_fb(f12, f21), covered)
+        d, m = hidden_match_sums(f12, hidden, consistent, covered)
         hidden_sum, hidden_px = hidden_sum + d, hidden_px + m
         if "flow" in item:
             pred = resize_flow(f12, item["flow"].shape[:2])[0].permute(1, 2, 0).cpu().numpy()

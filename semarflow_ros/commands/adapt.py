@@ -197,14 +197,14 @@ def _recipe_paths(cfg: dict[str, Any], train_root: Path, val_root: Path) -> list
     if stage.get("type") == "sequences":
         keys = {"data.stages.0.dataset.root": train_root.resolve()}
     elif stage.get("type") == "concat":
-        keys = {}
+        keys, has_root = {}, False
         for i, part in enumerate(stage.get("datasets") or []):
             prefix = f"data.stages.0.dataset.datasets.{i}"
-            if part.get("type") == "sequences" and not keys:
-                keys[f"{prefix}.root"] = train_root.resolve()
+            if part.get("type") == "sequences" and not has_root:
+                keys[f"{prefix}.root"], has_root = train_root.resolve(), True
             elif part.get("type") == "synthetic" and not part.get("cache_dir"):
                 keys[f"{prefix}.cache_dir"] = synth_cache_dir()
-        if not any(k.endswith(".root") for k in keys):
+        if not has_root:
             raise InputError("the adapt recipe's data.stages.0 concat has no 'sequences' part "
                              "for the converted bags")
     else:
@@ -215,11 +215,12 @@ def _recipe_paths(cfg: dict[str, Any], train_root: Path, val_root: Path) -> list
 
 
 def synth_cache_dir() -> Path:
-    """Where `adapt` caches rendered synthetic pairs: $XDG_CACHE_HOME/semarflow/synth."""
-    import os
+    """Where `adapt` caches rendered synthetic pairs: `synth/` in the project's cache
+    directory (semarflow_core.engines.cache: $SEMARFLOW_CACHE, else
+    $XDG_CACHE_HOME/semarflow)."""
+    from semarflow_core.engines.cache import cache_dir
 
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "semarflow" / "synth"
+    return cache_dir() / "synth"
 
 
 def _stamp_input_size(run_dir: Path, size: list[int]) -> None:
