@@ -128,3 +128,36 @@ def test_synthetic_pairs_through_another_camera_render_and_cache_apart(tmp_path)
         build_dataset({**spec, "camera": {"fov": 90}}, SIZE)
     with pytest.raises(DatasetError, match="focal scale"):
         build_dataset({**spec, "camera": {"focal_scale": 9}}, SIZE)
+
+
+def test_match_appearance_moves_the_anchor_to_the_colours_of_your_frames(tmp_path):
+    from training.appearance_match import AppearanceMatched, channel_stats, target_stats
+
+    seq = make_sequences(tmp_path / "seq")
+    spec = {**_mixture_spec(seq, tmp_path / "cache"), "match_appearance": True}
+    plain = build_dataset(_mixture_spec(seq, tmp_path / "cache"), SIZE, flow_gt=True)
+    mix = build_dataset(spec, SIZE, flow_gt=True)
+    anchor, raw_anchor = mix.parts[1], plain.parts[1]
+    assert isinstance(anchor, AppearanceMatched) and not isinstance(mix.parts[0],
+                                                                    AppearanceMatched)
+    want_mean, want_std = target_stats([plain.parts[0].dataset])
+    for j in range(len(anchor)):
+        got, raw = anchor[j], raw_anchor[j]
+        mean, std = channel_stats([got["img1"]])
+        # the first frame takes the target statistics (up to uint8 rounding / clipping) ...
+        assert np.allclose(mean, want_mean, atol=2.0) and np.allclose(std, want_std, rtol=0.1)
+        assert not np.allclose(channel_stats([raw["img1"]])[0], want_mean, atol=2.0)
+        # ... and both frames move by the same map: where frame 1 and 2 agreed, they still do
+        same = (raw["img1"] == raw["img2"]).all(dim=0)
+        assert bool(same.any()) and torch.equal(got["img1"][:, same], got["img2"][:, same])
+        assert np.array_equal(got["flow"], raw["flow"]) and torch.equal(got["sem1"], raw["sem1"])
+    # the unlabelled frames are left alone
+    assert torch.equal(mix.parts[0][0]["img1"], plain.parts[0][0]["img1"])
+
+
+def test_match_appearance_needs_a_synthetic_and_another_part(tmp_path):
+    seq = make_sequences(tmp_path / "seq")
+    spec = {"type": "concat", "match_appearance": True,
+            "datasets": [{"type": "sequences", "root": str(seq)}] * 2}
+    with pytest.raises(DatasetError, match="match_appearance needs both"):
+        build_dataset(spec, SIZE)

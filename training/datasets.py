@@ -524,14 +524,30 @@ def _build_concat(spec: dict[str, Any], size, semantics: str, flow_gt: bool) -> 
     if flow_gt and not any(labelled):
         raise DatasetError("dataset 'concat': loss.supervised needs at least one part with "
                            f"dense ground truth (type {' or '.join(GT_TRAIN_TYPES)})")
-    parts = []
-    for d, has_gt in zip(specs, labelled):
-        part = build_dataset(d, size, semantics, flow_gt=flow_gt and has_gt)
-        parts.append(Unlabelled(part) if flow_gt and not has_gt else part)
+    built = [build_dataset(d, size, semantics, flow_gt=flow_gt and has_gt)
+             for d, has_gt in zip(specs, labelled)]
+    if spec.get("match_appearance", False):
+        built = _match_appearance(built, labelled)
+    parts = [Unlabelled(part) if flow_gt and not has_gt else part
+             for part, has_gt in zip(built, labelled)]
     fractions = spec.get("fractions")
     if fractions is None:
         return ConcatPairs(parts)
     return MixedPairs(parts, fractions)
+
+
+def _match_appearance(parts: list[Dataset], labelled: list[bool]) -> list[Dataset]:
+    """``match_appearance: true``: the labelled (synthetic) parts colour-matched to the
+    statistics of the other parts' frames (training/appearance_match.py)."""
+    from training.appearance_match import AppearanceMatched, target_stats
+
+    targets = [p for p, has_gt in zip(parts, labelled) if not has_gt]
+    if not targets or len(targets) == len(parts):
+        raise DatasetError("dataset 'concat': match_appearance needs both a synthetic part "
+                           "and a part of other frames whose colours it is matched to")
+    mean, std = target_stats(targets)
+    return [AppearanceMatched(p, mean, std) if has_gt else p
+            for p, has_gt in zip(parts, labelled)]
 
 
 class Unlabelled(Dataset):
