@@ -116,7 +116,8 @@ def test_masked_flow_l1():
 def _cfg(**over):
     cfg = {"loss": {"stage1": 10, "occlusion_before": "range", "occlusion_after": "fb",
                     "photometric": {"weight": 1.0, "start": 0, "stop": None},
-                    "supervised": {"weight": 0.0, "start": 0, "stop": None}},
+                    "supervised": {"weight": 0.0, "start": 0, "stop": None},
+                    "distill": {"weight": 0.0, "start": 0, "stop": None}},
            "ar": {"enabled": True, "start": 10, "weight": 0.02},
            "sem_aug": {"enabled": True, "start": 30, "weight": 0.02}}
     for key, value in over.items():
@@ -137,6 +138,8 @@ def test_total_loss_is_the_papers_weighted_sum():
     assert L.total_loss({}, w, zero).item() == 0.0
     sup = L.LossWeights(photometric=0.0, supervised=2.0)
     assert L.total_loss({"supervised": torch.tensor(1.5)}, sup, zero).item() == 3.0
+    dist = L.LossWeights(photometric=0.0, distill=0.5)
+    assert L.total_loss({"distill": torch.tensor(3.0)}, dist, zero).item() == 1.5
     with pytest.raises(ValueError, match="unknown loss terms"):
         L.total_loss({"smoothness": torch.tensor(1.0)}, w, zero)
 

@@ -20,7 +20,7 @@ import yaml
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write
 from training.augment import ARConfig
-from training.losses import PWC_LEVEL_WEIGHTS
+from training.losses import DISTILL_REGIONS, PWC_LEVEL_WEIGHTS
 from training.pair_augment import FramePhotometrics
 from training.semantic_aug import SemAugConfig
 
@@ -84,6 +84,11 @@ DEFAULTS: dict[str, Any] = {
         # every paper config; pre-training on the generator's exact flow (docs/training.md)
         "supervised": {"weight": 0.0, "start": 0, "stop": None, "norm": "robust",
                        "level_weights": list(PWC_LEVEL_WEIGHTS)},
+        # distillation from the frozen starting model (model.init): L1 between the flow and
+        # the teacher's where the first pass's forward-backward check finds frame 1
+        # occluded (region: occluded) or everywhere (all); off in every paper config, for
+        # adapting a trained model to unlabelled frames (docs/training.md)
+        "distill": {"weight": 0.0, "start": 0, "stop": None, "region": "occluded"},
     },
     "ar": {"enabled": True, "start": 50000, "weight": 0.02, **_dataclass_defaults(ARConfig)},
     "sem_aug": {"enabled": True, "start": 150000, "weight": 0.02,
@@ -262,7 +267,7 @@ def validate(cfg: dict[str, Any]) -> None:
 
 # keys whose default is null but whose value, when given, is an integer
 _INT_OR_NULL = {("model", "sem_enc_layers"), ("loss", "photometric", "stop"),
-                ("loss", "supervised", "stop")}
+                ("loss", "supervised", "stop"), ("loss", "distill", "stop")}
 
 
 def _check_types(cfg: dict[str, Any], ref: dict[str, Any], prefix: tuple[str, ...] = ()) -> None:
@@ -329,7 +334,7 @@ def _validate_augment(data: dict[str, Any]) -> None:
 
 
 def _validate_terms(loss: dict[str, Any]) -> None:
-    for name in ("photometric", "supervised"):
+    for name in ("photometric", "supervised", "distill"):
         term = loss[name]
         if float(term["weight"]) < 0:
             raise InputError(f"loss.{name}.weight must be >= 0")
@@ -339,6 +344,8 @@ def _validate_terms(loss: dict[str, Any]) -> None:
         raise InputError("loss.supervised.norm must be 'epe' or 'robust'")
     if len(loss["supervised"]["level_weights"]) != 5:
         raise InputError("loss.supervised.level_weights needs 5 weights (finest first)")
+    if loss["distill"]["region"] not in DISTILL_REGIONS:
+        raise InputError(f"loss.distill.region must be one of {', '.join(DISTILL_REGIONS)}")
 
 
 def save_config(cfg: dict[str, Any], path: str | Path) -> None:

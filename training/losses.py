@@ -286,17 +286,19 @@ def supervised_flow_loss(flows: Sequence[torch.Tensor], gt: torch.Tensor, valid:
 
 
 # ------------------------------------------------------------------------ the objective
-LOSS_TERMS = ("photometric", "supervised", "ar", "aug")
+LOSS_TERMS = ("photometric", "supervised", "distill", "ar", "aug")
+DISTILL_REGIONS = ("occluded", "all")
 
 
 @dataclass(frozen=True)
 class LossWeights:
     """Weights of the terms of `total_loss`. The defaults are the paper's (docs/method.md,
     "Semantic augmentation and the occluder cache": l = l_ph + 0.02 (l_ar + l_aug));
-    `supervised` is this project's addition, 0 in every paper config."""
+    `supervised` and `distill` are this project's additions, 0 in every paper config."""
 
     photometric: float = 1.0
     supervised: float = 0.0
+    distill: float = 0.0
     ar: float = 0.02
     aug: float = 0.02
 
@@ -306,6 +308,7 @@ class LossWeights:
         loss.supervised.weight, ar.weight, sem_aug.weight)."""
         return cls(photometric=float(cfg["loss"]["photometric"]["weight"]),
                    supervised=float(cfg["loss"]["supervised"]["weight"]),
+                   distill=float(cfg["loss"]["distill"]["weight"]),
                    ar=float(cfg["ar"]["weight"]), aug=float(cfg["sem_aug"]["weight"]))
 
 
@@ -313,7 +316,7 @@ def total_loss(terms: Mapping[str, torch.Tensor], weights: LossWeights,
                zero: torch.Tensor) -> torch.Tensor:
     """The objective of one iteration (docs/method.md, "Schedule"):
 
-        l = w_ph l_ph + w_sup l_sup + lambda_ar l_ar + lambda_aug l_aug
+        l = w_ph l_ph + w_sup l_sup + w_dist l_dist + lambda_ar l_ar + lambda_aug l_aug
 
     `terms` holds the terms computed at this iteration under the names of `LOSS_TERMS`
     (`terms_at` says which are on); a term left out adds nothing. The sum starts from
@@ -341,11 +344,13 @@ class ActiveTerms:
     ar: bool
     aug: bool
     occlusion: str  # "range" or "fb": the first pass's occlusion test
+    distill: bool = False
 
     @property
     def needs_backward(self) -> bool:
-        """The backward flow serves the photometric term and the masks of the AR / aug passes."""
-        return self.photometric or self.ar or self.aug
+        """The backward flow serves the photometric term and the masks of the AR / aug /
+        distillation passes."""
+        return self.photometric or self.ar or self.aug or self.distill
 
     @property
     def stage(self) -> int:
@@ -368,4 +373,17 @@ def terms_at(cfg: Mapping[str, Any], it: int) -> ActiveTerms:
         supervised=_term_on(cfg["loss"]["supervised"], it),
         ar=bool(cfg["ar"]["enabled"]) and it >= int(cfg["ar"]["start"]),
         aug=bool(cfg["sem_aug"]["enabled"]) and it >= int(cfg["sem_aug"]["start"]),
-        occlusion=cfg["loss"]["occlusion_after" if stage1 else "occlusion_before"])
+        occlusion=cfg["loss"]["occlusion_after" if stage1 else "occlusion_before"],
+        distill=_term_on(cfg["loss"]["distill"], it))
+
+
+def distill_loss(flow: torch.Tensor, teacher: torch.Tensor, visible: torch.Tensor,
+                 region: str) -> torch.Tensor:
+    """l_dist: the L1 distance of output 0 `flow` from the frozen starting model's output 0
+    `teacher` (detached), averaged over frame 1's occluded pixels (1 - `visible`, the first
+    pass's occlusion mask) or over all pixels. The unsupervised terms give no signal where
+    frame 1 is occluded; this keeps what the starting model knew there."""
+    if region not in DISTILL_REGIONS:
+        raise ValueError(f"distill region must be one of {DISTILL_REGIONS}, got {region!r}")
+    mask = (1.0 - visible.float()) if region == "occluded" else torch.ones_like(visible)
+    return masked_flow_l1(flow, teacher.detach(), mask.detach())

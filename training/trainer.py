@@ -43,6 +43,7 @@ from training.losses import (
     LossWeights,
     PhotometricConfig,
     ar_loss,
+    distill_loss,
     photometric_loss,
     supervised_flow_loss,
     terms_at,
@@ -93,6 +94,8 @@ class Trainer:
         self.model = build_model(self.mcfg).to(self.device)
         if cfg["model"].get("init") and not resume:
             self._init_weights(Path(cfg["model"]["init"]))
+        self.teacher = self._build_teacher() if float(cfg["loss"]["distill"]["weight"]) > 0 \
+            else None
         self.net = dist_utils.wrap_model(self.model, self.dist)
         o = cfg["optim"]
         # the moving average of the weights that is validated and exported (weight_average.py)
@@ -151,6 +154,23 @@ class Trainer:
             raise InputError(f"{path}: model.init is a {ckpt.config} checkpoint, the config "
                              f"trains {self.mcfg}")
         self.model.load_state_dict(ckpt.state_dict)
+
+    def _build_teacher(self) -> torch.nn.Module:
+        """The frozen starting model of loss.distill: model.init's weights (on a resume too,
+        so the teacher never moves), without gradients."""
+        from semarflow_core.checkpoint import load_checkpoint
+
+        init = self.cfg["model"].get("init")
+        if not init:
+            raise InputError("loss.distill needs model.init: the model it distils from")
+        ckpt = load_checkpoint(Path(init))
+        if ckpt.config != self.mcfg:
+            raise InputError(f"{init}: model.init is a {ckpt.config} checkpoint, the config "
+                             f"trains {self.mcfg}")
+        teacher = build_model(self.mcfg).to(self.device)
+        teacher.load_state_dict(ckpt.state_dict)
+        teacher.requires_grad_(False)
+        return teacher.eval()
 
     # --------------------------------------------------------------------- data stream
     def _stage_index(self, it: int) -> int:
@@ -227,6 +247,13 @@ class Trainer:
                                  on.occlusion)
         if on.supervised:
             terms["supervised"] = self._supervised_term(out["flows_fw"], batch, logs)
+        if on.distill:
+            with torch.no_grad(), self._autocast():
+                taught = self.teacher(img1, img2, self._one_hot(sem1), self._one_hot(sem2),
+                                      finest_only=True)
+            terms["distill"] = distill_loss(out["flows_fw"][0], taught["flows_fw"][0].float(),
+                                            visible, self.cfg["loss"]["distill"]["region"])
+            logs["loss/distill"] = float(terms["distill"].detach())
         self._sync()
         times["time/first_pass"] = time.perf_counter() - t0
         logs["occ/visible"] = float(visible.mean())
