@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,6 +178,29 @@ def test_anchored_recipe_mixes_the_bags_with_synthetic_ground_truth(bags, tmp_pa
     assert len(scores) == 3 and all(s >= 0 for s in scores)  # the start and both iterations
     best = load_checkpoint(run / "checkpoints" / "best.pt")
     assert best.metadata["best"] == {"own_val/hidden_epe": min(scores)}
+
+
+def test_distill_recipe_teaches_from_the_starting_checkpoint(bags, tmp_path):
+    """--config adapt_distill.yaml: the frozen teacher is the model adapt starts from
+    (model.init = the checkpoint), and the distillation term is trained and logged."""
+    import yaml
+
+    from semarflow_core.estimator import DEFAULT_CHECKPOINT
+    from semarflow_ros.commands.adapt import RECIPE
+
+    _, paths = bags
+    run = tmp_path / "distilled"
+    assert main(["adapt", *map(str, paths), "--out", str(run), "--max-iters", "2",
+                 "--config", str(RECIPE.with_name("adapt_distill.yaml")), *FAST,
+                 "--set", "run.log_every=1"]) == 0
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["loss"]["distill"]["weight"] == 0.1
+    assert cfg["optim"]["lr"][1]["lr"] == 3.0e-5
+    assert Path(cfg["model"]["init"]).resolve() == Path(DEFAULT_CHECKPOINT).resolve()
+    recs = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()
+            if '"loss/total"' in line]
+    assert len(recs) == 2 and all(r["loss/distill"] >= 0 for r in recs)
+    assert (run / "checkpoints" / "best.pt").is_file()
 
 
 def test_recipe_paths_find_the_bags_part_wherever_it_stands_in_the_mixture(tmp_path,
