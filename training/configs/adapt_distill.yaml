@@ -11,7 +11,7 @@ base: adapt.yaml
 name: adapt_distill
 optim:
   lr:
-    - {start: 0, type: constant, lr: 1.0e-5}
+    - {start: 0, type: constant, lr: 2.0e-5}
     - {start: 10, type: constant, lr: 3.0e-5}
 loss:
   distill: {weight: 0.1, region: occluded}
