@@ -96,6 +96,11 @@ loss:
     - 0.02
     - 0.08
     - 0.32
+  distill:
+    weight: 0.0
+    start: 0
+    stop: null
+    region: occluded
 ar:
   enabled: true
   start: 0
