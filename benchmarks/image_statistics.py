@@ -1,14 +1,14 @@
 """How much texture do the generator's frames have, next to real camera frames?
 
-Low-level statistics of first frames, each resized to the network size (area filter, as
-the estimator resizes): brightness mean / std, gradient magnitude (mean, median), the
+Low-level statistics of first frames, each resized to the network size (bilinear, as
+FlowEstimator resizes its inputs): brightness mean / std, gradient magnitude (mean, median), the
 fraction of nearly flat pixels (gradient under 4 grey levels), the slope of the radially
 averaged power spectrum (natural images: about -2), local contrast (std in 9 x 9
 windows) and chroma (max - min channel). A flow network learns matching from texture, so
 a generator whose frames are flatter than the real ones teaches a precision that does not
 transfer (docs/results.md, "The long run curve").
 
-    python benchmarks/image_statistics.py ../shared/data/kitti2012_flow_sample/training/colored_0 \
+    python benchmarks/image_statistics.py ../shared/data/kitti2012_flow_sample/training/image_0 \
         runs/synth_cache/semarflow-synth-2 runs/synth-val/image_2 --limit 40
 
 Each source is a folder of `*_10.png` first frames (KITTI layout) or of the training
@@ -24,6 +24,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from semarflow_core.errors import DatasetError
+from training.datasets import read_rgb
+
 STATS = ("mean", "std", "grad_mean", "grad_median", "flat_fraction", "psd_slope",
          "local_std", "chroma")
 FLAT_GRADIENT = 4.0  # Sobel magnitude (grey levels) under which a pixel counts as flat
@@ -32,7 +35,7 @@ FLAT_GRADIENT = 4.0  # Sobel magnitude (grey levels) under which a pixel counts 
 def frame_statistics(rgb: np.ndarray, size: tuple[int, int] = (256, 832)) -> dict[str, float]:
     """The statistics of one RGB uint8 frame, resized to `size` (h, w)."""
     h, w = size
-    im = cv2.resize(rgb.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    im = cv2.resize(rgb.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
     grey = im.mean(axis=2)
     mag = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
     power = np.abs(np.fft.fft2(grey - grey.mean())) ** 2
@@ -56,7 +59,7 @@ def source_frames(folder: Path, limit: int) -> list[np.ndarray]:
     if cached:
         return [np.load(p)["image1"] for p in cached]
     pngs = sorted(folder.glob("*_10.png"))[:limit]
-    return [cv2.imread(str(p), cv2.IMREAD_COLOR)[:, :, ::-1] for p in pngs]
+    return [read_rgb(p) for p in pngs]
 
 
 def main() -> int:
@@ -68,7 +71,11 @@ def main() -> int:
     size = tuple(int(v) for v in args.size.split("x"))
     columns = []
     for src in args.sources:
-        frames = source_frames(src, args.limit)
+        try:
+            frames = source_frames(src, args.limit)
+        except DatasetError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         if not frames:
             print(f"error: {src}: no *_10.png or *.npz frames", file=sys.stderr)
             return 2
