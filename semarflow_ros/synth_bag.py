@@ -24,7 +24,7 @@ def write_synth_bag(path: Path, seed: int, length: int, size: tuple[int, int], n
     `domain` (training.synth.CaptureDomain) changes camera and light; it is recorded in
     the bag's metadata when not the default. `force` replaces only a bag written by
     semarflow; `progress(done, total)` is called per frame. Returns the message count
-    per topic. `generator`: 1 or 2 (training.synth.GENERATORS).
+    per topic. `generator`: 1, 2 or 3 (training.synth.GENERATORS).
     """
     from training.synth import Intrinsics, generator_name, render_sequence
 

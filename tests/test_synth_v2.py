@@ -80,11 +80,11 @@ def test_generator_2_differs_is_deterministic_and_checked(pairs):
     for p1, p2 in zip(pairs[1], pairs[2], strict=True):
         assert not np.array_equal(p1["image1"], p2["image1"])
     assert _seq_sha(generator=2) != V1_SEQ_SHA
-    for bad in (0, 3, True, "2"):
-        with pytest.raises(InputError, match="generator must be 1 or 2"):
+    for bad in (0, 4, True, "2"):
+        with pytest.raises(InputError, match="generator must be one of 1, 2, 3"):
             render_pair(1, (32, 96), generator=bad)
-    with pytest.raises(InputError, match="generator must be 1 or 2"):
-        generate_scene(1, 3)
+    with pytest.raises(InputError, match="generator must be 1, 2 or 3"):
+        generate_scene(1, 4)
 
 
 def test_generator_2_contents(pairs):
@@ -210,8 +210,8 @@ def test_dataset_caches_generator_2_under_its_version(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [GENERATOR_VERSION,
                                                            GENERATOR_VERSION_2]
     assert not np.array_equal(v1[0]["img1"], a["img1"])
-    with pytest.raises(DatasetError, match="generator must be 1 or 2"):
-        build_dataset({**spec, "generator": 3}, (32, 96))
+    with pytest.raises(DatasetError, match="generator must be one of 1, 2, 3"):
+        build_dataset({**spec, "generator": 4}, (32, 96))
 
 
 def test_cli_writes_a_generator_2_benchmark(tmp_path, capsys):
@@ -223,5 +223,5 @@ def test_cli_writes_a_generator_2_benchmark(tmp_path, capsys):
     img = cv2.imread(str(next((out / "image_2").glob("*_10.png"))))[..., ::-1]
     assert np.array_equal(img, render_pair(9, (32, 96), noise=False, generator=2)["image1"])
     with pytest.raises(SystemExit) as exc:
-        main(["synth", str(tmp_path / "c"), "--pairs", "1", "--generator", "3"])
+        main(["synth", str(tmp_path / "c"), "--pairs", "1", "--generator", "4"])
     assert exc.value.code == 2

@@ -305,7 +305,7 @@ class SyntheticPairs(Dataset):
         self.noise = bool(noise)
         self.with_gt = with_gt
         self.has_semantics = True
-        try:  # generator 1 or 2 (training.synth.GENERATORS)
+        try:  # generator 1, 2 or 3 (training.synth.GENERATORS)
             version = generator_name(generator)
         except Exception as exc:
             raise DatasetError(f"synthetic dataset: {exc}") from None

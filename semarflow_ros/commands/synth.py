@@ -48,9 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
                         help="exposure change + sensor noise (auto: on for --sequences, "
                         "off for benchmarks and bags)")
-    parser.add_argument("--generator", type=int, choices=(1, 2), default=1,
+    parser.add_argument("--generator", type=int, choices=(1, 2, 3), default=1,
                         help="scene generator version: 1 (default, semarflow-synth-1, as "
-                        "synth-val) or 2 (semarflow-synth-2, more realism)")
+                        "synth-val), 2 (semarflow-synth-2, more realism) or 3 "
+                        "(semarflow-synth-3: generator 2 with real-camera texture and tone)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
                         help="render in N processes (same files as with one)")
     parser.add_argument("--force", action="store_true",

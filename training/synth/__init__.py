@@ -15,13 +15,16 @@ Public API::
     split_pairs("synth-val") -> iterator of its pairs, in memory
 
 `generator=2` (GENERATOR_VERSION_2) adds realism to the same streets (layout_v2,
-textures_v2; docs/training.md "Generator version 2"); 1 (GENERATOR_VERSION) is the default.
+textures_v2; docs/training.md "Generator version 2"); `generator=3` (GENERATOR_VERSION_3)
+renders generator 2's scenes with real-camera texture contrast and tone (textures_v3; same
+flow); 1 (GENERATOR_VERSION) is the default.
 See docs/synthetic_scenes.md for the scene model and the ground-truth definition.
 """
 
 from .api import (
     GENERATOR_VERSION,
     GENERATOR_VERSION_2,
+    GENERATOR_VERSION_3,
     GENERATORS,
     MAX_SEQUENCE_FRAMES,
     RESERVED_SEEDS,
@@ -43,7 +46,8 @@ from .writers import staged_output, write_benchmark, write_sequences
 
 __all__ = [
     "CAMERA_HEIGHT", "GENERATORS", "GENERATOR_VERSION", "GENERATOR_VERSION_2",
-    "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS", "SYNTH_VAL", "T0_NS",
+    "GENERATOR_VERSION_3", "MAX_SEQUENCE_FRAMES", "RESERVED_SEEDS", "SPLITS", "SYNTH_VAL",
+    "T0_NS",
     "CameraPose", "CaptureDomain", "Intrinsics", "SynthSplit", "check_training_seeds",
     "generate_scene", "generator_name",
     "render_pair", "render_sequence", "split_pairs", "staged_output", "training_pairs",

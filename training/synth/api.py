@@ -18,7 +18,8 @@ from .scene import FRAME_DT, Scene
 
 GENERATOR_VERSION = "semarflow-synth-1"  # generator 1: the training cache and synth-val
 GENERATOR_VERSION_2 = "semarflow-synth-2"  # generator 2: more realism (layout_v2, textures_v2)
-GENERATORS = {1: GENERATOR_VERSION, 2: GENERATOR_VERSION_2}
+GENERATOR_VERSION_3 = "semarflow-synth-3"  # generator 3: real-camera texture and tone (textures_v3)
+GENERATORS = {1: GENERATOR_VERSION, 2: GENERATOR_VERSION_2, 3: GENERATOR_VERSION_3}
 T0_NS = 1_700_000_000_000_000_000  # stamp of frame 0 in sequences and bags
 MAX_SEQUENCE_FRAMES = 100  # 10 s: at 20 m/s the camera stays inside the generated street
 
@@ -66,9 +67,10 @@ def check_training_seeds(seeds: range | list[int]) -> None:
 
 
 def generator_name(generator: int = 1) -> str:
-    """The version name of generator 1 or 2 (the cache directory and meta.json use it)."""
+    """The version name of generator 1, 2 or 3 (the cache directory and meta.json use it)."""
     if isinstance(generator, bool) or generator not in GENERATORS:
-        raise InputError(f"generator must be 1 or 2, got {generator!r}")
+        raise InputError(f"generator must be one of {', '.join(map(str, GENERATORS))}, "
+                         f"got {generator!r}")
     return GENERATORS[generator]
 
 
@@ -104,7 +106,7 @@ def render_pair(seed: int, size: tuple[int, int] = (256, 832), noise: bool = Tru
     `noise` adds an exposure change and Gaussian sensor noise (training); `scene`
     overrides the generated scene (tests build special cases); `domain` changes camera
     and light (training.synth.domain; None = the default capture, unchanged output);
-    `generator` 1 (default, GENERATOR_VERSION) or 2 (GENERATOR_VERSION_2) builds the scene."""
+    `generator` 1 (default, GENERATOR_VERSION), 2 or 3 (GENERATORS) builds the scene."""
     h, w = check_size(size)
     generator_name(generator)
     dom = domain if domain is not None and not domain.is_default else None

@@ -8,6 +8,7 @@ reads the global RNG, the clock or `hash()`, so a seed always gives the same sce
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -126,11 +127,18 @@ def tree(rng: np.random.Generator, x: float, y: float) -> list[Prim]:
 
 def generate_scene(seed: int, generator: int = 1) -> sc.Scene:
     """The street scene of `seed` (a non-negative integer; deterministic) as `generator`
-    1 or 2 builds it (2 = the street of 1 with `layout_v2.enrich`'s additions)."""
+    1, 2 or 3 builds it (2 = the street of 1 with `layout_v2.enrich`'s additions; 3 = the
+    scene of 2 with textures_v3's appearance: same geometry and motion)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"scene seed must be a non-negative integer, got {seed!r}")
-    if generator not in (1, 2) or isinstance(generator, bool):
-        raise InputError(f"generator must be 1 or 2, got {generator!r}")
+    if generator not in (1, 2, 3) or isinstance(generator, bool):
+        raise InputError(f"generator must be 1, 2 or 3, got {generator!r}")
+    if generator == 3:
+        from .textures_v3 import draw_tone
+
+        contrast, gamma = draw_tone(int(seed))
+        return dataclasses.replace(generate_scene(seed, 2), version=3,
+                                   tone_contrast=contrast, tone_gamma=gamma)
     if generator == 2:
         from .layout_v2 import enrich
 

@@ -23,6 +23,7 @@ import numpy as np
 from . import scene as sc
 from . import textures as tx
 from . import textures_v2 as tx2
+from . import textures_v3 as tx3
 from .camera import CameraPose, Intrinsics
 from .raycast import NEAR, Hits, cast_grid, cast_points, world_dirs
 
@@ -41,7 +42,8 @@ MAX_FLOW = 500.0  # px; larger motion (points passing the camera) has no ground 
 
 @dataclass
 class Frame:
-    """One rendered frame: linear RGB in [0, 1] (H x W x 3 float32), trainIds, the
+    """One rendered frame: RGB in [0, 1] (H x W x 3 float32; linear, after generator 3's
+    tone curve for its scenes), trainIds, the
     pixel-centre hits, and the primitive table and camera pose it was rendered with."""
 
     rgb: np.ndarray
@@ -116,7 +118,7 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     rgb = np.empty((n, 3), F32)
     sem = np.full(n, SKY_TRAIN_ID, np.uint8)
     sky = hits.pid < 0
-    v2 = scene.version == 2
+    v2 = scene.version >= 2  # generator 3 lights and shades as generator 2
     if sky.any():
         rgb[sky] = (tx2.sky if v2 else tx.sky)(dx[sky], dy[sky], dz[sky], scene)
     hi = np.flatnonzero(~sky)
@@ -161,7 +163,7 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     hsem = table.train_id[pid].copy()
     samples = {"a": a, "b": b, "fa": fa, "fb": fb, "lx": lx, "ly": ly, "lz": lz, "face": face,
                "wx": wx, "wy": wy, "hx": hx, "hy": hy, "hz": hz}
-    lib = tx2 if v2 else tx
+    lib = {1: tx, 2: tx2, 3: tx3}[scene.version]
     for m in np.flatnonzero(np.bincount(mat, minlength=sc.NUM_MATERIALS)):
         sel = np.flatnonzero(mat == m)
         surf = tx.Surf(sel, pid[sel], samples, table)
@@ -236,11 +238,13 @@ def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = T
         edge[1:] |= dv
         edge[:-1] |= dv
     rgb = np.empty((h * w, 3), F32)
+    foot = tx3.FOOT_SCALE if scene.version == 3 else 1.0  # generator 3: sharper textures
     # interior pixels: one ray at the pixel centre (textures are footprint-filtered)
     ni = np.flatnonzero(~edge)
     vv, uu = np.divmod(ni, w)
     rgb[ni], _ = shade(scene, table, pose, k, uu.astype(F32), vv.astype(F32),
-                       Hits(hits.t.ravel()[ni], hits.pid.ravel()[ni], hits.face.ravel()[ni]))
+                       Hits(hits.t.ravel()[ni], hits.pid.ravel()[ni], hits.face.ravel()[ni]),
+                       foot_scale=foot)
     # boundary pixels (object, face or class changes): mean of 2 x 2 sub-pixel rays
     ei = np.flatnonzero(edge)
     if ei.size:
@@ -249,10 +253,10 @@ def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = T
         su = np.concatenate([eu + F32(ox) for ox, _ in _SUBPIXEL])
         sv = np.concatenate([ev + F32(oy) for _, oy in _SUBPIXEL])
         sh = cast_points(table, pose, k, su, sv)
-        srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5)
+        srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5 * foot)
         srgb = srgb.reshape(4, ei.size, 3)
         rgb[ei] = (srgb[0] + srgb[1] + srgb[2] + srgb[3]) * F32(0.25)
-    rgb = rgb.reshape(h, w, 3)
+    rgb = tx3.tone(rgb.reshape(h, w, 3), scene.tone_contrast, scene.tone_gamma)
     edge_frac = ei.size / float(h * w)
     return Frame(rgb, sem, hits, table, pose, t, edge_frac)
 

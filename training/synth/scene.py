@@ -163,13 +163,16 @@ class Scene:
     sky_horizon: tuple[float, float, float] = (0.80, 0.85, 0.90)
     cloudiness: float = 0.5
     seed: int = 0
-    # generator version (1 or 2): which textures, sky and light model render the scene
+    # generator version (1, 2 or 3): which textures, sky and light model render the scene
     version: int = 1
     # generator 2 light: sun and sky-light colours (linear RGB gains) and the distance (m)
     # at which aerial haze reaches half strength (0 = no haze)
     sun_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
     sky_light: tuple[float, float, float] = (1.0, 1.0, 1.0)
     haze_dist: float = 0.0
+    # generator 3 camera tone curve (textures_v3.tone); 1.0, 1.0 = linear, as 1 and 2
+    tone_contrast: float = 1.0
+    tone_gamma: float = 1.0
 
     def frozen(self) -> Scene:
         """The same scene with every object standing still (the ego camera still moves)."""

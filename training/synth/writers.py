@@ -145,7 +145,7 @@ def write_benchmark(root: str | os.PathLike[str], seeds: list[int] | range,
                     size: tuple[int, int], noise: bool = False, split: str | None = None,
                     progress: Progress | None = None, jobs: int = 1, generator: int = 1) -> dict:
     """Render one pair per seed into `root` (KITTI 2015 layout); returns the meta dict.
-    `jobs` > 1 renders in that many processes (same files as with one); `generator` 1 or 2
+    `jobs` > 1 renders in that many processes (same files as with one); `generator` 1, 2 or 3
     (training.synth.api.GENERATORS; meta.json names it)."""
     h, w = check_size(size)
     name = generator_name(generator)
@@ -182,7 +182,7 @@ def write_sequences(root: str | os.PathLike[str], seeds: list[int] | range, leng
                     size: tuple[int, int], noise: bool = True, val_fraction: float = 0.0,
                     progress: Progress | None = None, jobs: int = 1, generator: int = 1) -> dict:
     """Render one sequence of `length` frames per seed into `root` (sequence layout) with
-    `generator` 1 or 2."""
+    `generator` 1, 2 or 3."""
     h, w = check_size(size)
     gen_name = generator_name(generator)
     if not 1 <= length <= MAX_SEQUENCE_FRAMES:
