@@ -3,6 +3,9 @@
 "Your fleet", simulated: drives from the generator through another camera and light
 (training.synth.CaptureDomain: focal length, mounting height and pitch, colour cast,
 exposure, dusk), recorded as bags exactly as `semarflow synth --bag` writes them.
+`--generator 3` renders the drives with generator 3's appearance (real-camera texture and
+tone, docs/training.md), a look the bundled model's pre-training never saw; a WORK holds
+one generator's data (a clear error otherwise).
 
 1. renders training bags, held-out validation bags (ground truth inside, used only to
    log EPE beside the no-GT score) and held-out test drives with ground truth (KITTI
@@ -65,6 +68,8 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--color-cast", default="1.1,1.0,0.8")
     p.add_argument("--exposure", type=float, default=0.75)
     p.add_argument("--dusk", type=float, default=0.7)
+    p.add_argument("--generator", type=int, choices=(1, 2, 3), default=1,
+                   help="scene generator of the drives (default 1, as before the option)")
     p.add_argument("--jobs", type=int, default=2, help="render processes")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    help="extra `semarflow adapt --set` overrides")
@@ -89,16 +94,17 @@ def domain_of(args: argparse.Namespace) -> CaptureDomain:
 
 
 # ------------------------------------------------------------------------------ data
-def _bag_job(path: str, seed: int, length: int, size: tuple[int, int], domain: dict) -> str:
+def _bag_job(path: str, seed: int, length: int, size: tuple[int, int], domain: dict,
+             generator: int) -> str:
     from semarflow_ros.synth_bag import write_synth_bag
 
     write_synth_bag(Path(path), seed, length, size, False, False, None,
-                    domain=CaptureDomain.from_dict(domain))
+                    domain=CaptureDomain.from_dict(domain), generator=generator)
     return path
 
 
 def _test_job(root: str, seed: int, first: int, length: int, size: tuple[int, int],
-              domain: dict) -> int:
+              domain: dict, generator: int) -> int:
     """Every second pair of a drive into the benchmark layout (ids first, first + 1, ...)."""
     from semarflow_core.flow_io import write_kitti_png
     from training.synth import render_sequence
@@ -107,7 +113,7 @@ def _test_job(root: str, seed: int, first: int, length: int, size: tuple[int, in
     lay = FlowBenchmarkLayout(root)
     prev, n = None, 0
     for item in render_sequence(seed, length, size, with_flow=True,
-                                domain=CaptureDomain.from_dict(domain)):
+                                domain=CaptureDomain.from_dict(domain), generator=generator):
         if prev is not None and item["index"] % 2 == 0:
             pid = frame_name(first + n)
             write_png(lay.image_path(pid, 10), prev["image"])
@@ -135,22 +141,41 @@ def driving_seeds(first: int, count: int, min_speed: float = 3.0) -> list[int]:
     return seeds
 
 
+def check_work_generator(work: Path, generator: int) -> None:
+    """Refuse a WORK whose data another generator rendered (WORK/generator.txt; a WORK
+    from before the option holds generator 1's)."""
+    marker = work / "generator.txt"
+    if marker.is_file():
+        have = int(marker.read_text().strip())
+    elif (work / "bags").is_dir() or (work / "test").is_dir():
+        have = 1
+    else:
+        marker.write_text(f"{generator}\n")
+        return
+    if have != generator:
+        sys.exit(f"error: {work} holds drives of generator {have}, not {generator}; "
+                 "use another --work")
+
+
 def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, list[Path]]:
     size = tuple(int(v) for v in args.size.split("x"))
     dom = domain.to_dict()
+    check_work_generator(args.work, args.generator)
     jobs, bags = [], {"train": [], "val": []}
     for kind, count in (("train", args.train_bags), ("val", args.val_bags)):
         for seed in driving_seeds(SEEDS[kind], count):
             path = args.work / "bags" / kind / f"drive_{seed}"
             bags[kind].append(path)
             if not path.exists():
-                jobs.append((_bag_job, (str(path), seed, args.length, size, dom)))
+                jobs.append((_bag_job, (str(path), seed, args.length, size, dom,
+                                        args.generator)))
     test = args.work / "test"
     test_seeds = driving_seeds(SEEDS["test"], args.test_drives)
     if not (test / "meta.json").is_file():
         per = (args.test_length - 1) // 2
         for i, seed in enumerate(test_seeds):
-            jobs.append((_test_job, (str(test), seed, i * per, args.test_length, size, dom)))
+            jobs.append((_test_job, (str(test), seed, i * per, args.test_length, size, dom,
+                                     args.generator)))
     if jobs:
         print(f"rendering {len(jobs)} drives ...", flush=True)
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -158,6 +183,7 @@ def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, li
                 fut.result()
         if not (test / "meta.json").is_file():
             FlowBenchmarkLayout(test).write_meta({"domain": dom, "size": list(size),
+                                                  "generator": args.generator,
                                                   "seeds": test_seeds,
                                                   "pairs": "every second pair of each drive"})
     return bags
@@ -328,7 +354,8 @@ def report(args: argparse.Namespace, marks: list[float]) -> dict:
     out = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "load_avg_at_report": os.getloadavg()},
-        "domain": domain_of(args).to_dict(), "recipe": str(args.config or "adapt.yaml"),
+        "domain": domain_of(args).to_dict(), "generator": args.generator,
+        "recipe": str(args.config or "adapt.yaml"),
         "bundled": base, "after": at,
         "best_pt": {"iteration": best_it, **rows.get(best_it, {}),
                     "picked_by": best_meta.get("best"),

@@ -1,7 +1,7 @@
 """Speed of the synthetic scene generator: pairs per second with ground truth.
 
     .venv/bin/python benchmarks/bench_synth.py [--size 256x832] [--pairs 10] [--first-seed S]
-                                                [--write] [--json] [--generator 1|2]
+                                                [--write] [--json] [--generator 1|2|3]
 
 Renders one pair per seed (two frames, edge supersampling, exact ground truth incl. the
 visibility ray cast) and reports the time per stage and the pair rate; with --write it
@@ -28,7 +28,7 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=1_000_000)
     ap.add_argument("--write", action="store_true", help="also time writing the files")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--generator", type=int, choices=(1, 2), default=1,
+    ap.add_argument("--generator", type=int, choices=(1, 2, 3), default=1,
                     help="scene generator version (training.synth.GENERATORS)")
     args = ap.parse_args()
     h, w = (int(x) for x in args.size.split("x"))
