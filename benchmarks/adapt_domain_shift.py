@@ -128,14 +128,15 @@ def _test_job(root: str, seed: int, first: int, length: int, size: tuple[int, in
     return n
 
 
-def driving_seeds(first: int, count: int, min_speed: float = 3.0) -> list[int]:
+def driving_seeds(first: int, count: int, generator: int = 1,
+                  min_speed: float = 3.0) -> list[int]:
     """The first `count` seeds from `first` whose ego vehicle drives (a fleet records
     while driving; a standing camera teaches flow nothing)."""
     from training.synth import generate_scene
 
     seeds, seed = [], first
     while len(seeds) < count:
-        if generate_scene(seed).ego.speed >= min_speed:
+        if generate_scene(seed, generator).ego.speed >= min_speed:
             seeds.append(seed)
         seed += 1
     return seeds
@@ -163,14 +164,14 @@ def render_data(args: argparse.Namespace, domain: CaptureDomain) -> dict[str, li
     check_work_generator(args.work, args.generator)
     jobs, bags = [], {"train": [], "val": []}
     for kind, count in (("train", args.train_bags), ("val", args.val_bags)):
-        for seed in driving_seeds(SEEDS[kind], count):
+        for seed in driving_seeds(SEEDS[kind], count, args.generator):
             path = args.work / "bags" / kind / f"drive_{seed}"
             bags[kind].append(path)
             if not path.exists():
                 jobs.append((_bag_job, (str(path), seed, args.length, size, dom,
                                         args.generator)))
     test = args.work / "test"
-    test_seeds = driving_seeds(SEEDS["test"], args.test_drives)
+    test_seeds = driving_seeds(SEEDS["test"], args.test_drives, args.generator)
     if not (test / "meta.json").is_file():
         per = (args.test_length - 1) // 2
         for i, seed in enumerate(test_seeds):
