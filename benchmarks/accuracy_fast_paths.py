@@ -34,11 +34,11 @@ from accuracy_synth_val import (
     _read_labels_or_blank,
     _read_mono,
     _read_rgb,
+    open_benchmark,
     paired_difference,
 )
 
 from semarflow_core import metrics
-from semarflow_core.dataset_layout import FlowBenchmarkLayout
 from semarflow_core.fileutil import atomic_write
 
 PATHS = {  # name -> (engine, precision); the first is the reference
@@ -75,8 +75,7 @@ def main(argv=None) -> int:
     ests = {n: FlowEstimator(args.checkpoint, "cpu", PATHS[n][1], size, engine=PATHS[n][0],
                              threads=args.threads) for n in names}
     chosen = {n: f"{e.engine} {e.precision}" for n, e in ests.items()}
-    layout = (FlowBenchmarkLayout.kitti(args.bench, args.camera) if args.kitti
-              else FlowBenchmarkLayout(args.bench))
+    layout = open_benchmark(args.bench, args.kitti, args.camera)
     ids = layout.pair_ids()[: args.limit]
     per = {n: [] for n in names}
     diff = {n: [] for n in names}

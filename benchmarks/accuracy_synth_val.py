@@ -31,6 +31,7 @@ import numpy as np
 
 from semarflow_core import flow_io, metrics
 from semarflow_core.dataset_layout import FlowBenchmarkLayout
+from semarflow_core.errors import DatasetError
 from semarflow_core.fileutil import atomic_write
 
 FlowFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -245,6 +246,21 @@ def print_tables(rows: dict[str, dict], per_class: bool, compare: list[str]) -> 
         print(line)
 
 
+def open_benchmark(bench: Path, kitti: bool, camera: str) -> FlowBenchmarkLayout:
+    """The benchmark's layout, checked now: a wrong folder exits with the reason, not a
+    traceback after the models have loaded."""
+    try:
+        layout = (FlowBenchmarkLayout.kitti(bench, camera) if kitti
+                  else FlowBenchmarkLayout(bench))
+        if not layout.pair_ids():
+            raise DatasetError(f"{bench}: no frame pairs with ground truth")
+    except DatasetError as exc:
+        hint = (f" (did you mean {Path(bench) / 'training'}?)"
+                if (Path(bench) / "training").is_dir() else "")
+        raise SystemExit(f"error: {exc}{hint}") from None
+    return layout
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("bench", type=Path, nargs="?",
@@ -289,8 +305,7 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
-    layout = (FlowBenchmarkLayout.kitti(args.bench, args.camera) if args.kitti
-              else FlowBenchmarkLayout(args.bench))
+    layout = open_benchmark(args.bench, args.kitti, args.camera)
     sem_modes = args.semantics.split(",")
     if any(m not in SEMANTICS for m in sem_modes):
         parser.error(f"--semantics: choose from {', '.join(SEMANTICS)}")

@@ -163,3 +163,13 @@ def test_kitti_folder_with_grey_frames_and_noc_only_pairs(tmp_path: Path) -> Non
     zero = report["results"]["zero flow"]
     assert abs(zero["EPE_all"] - 2.0) < 0.01 and zero["Fl_noc"] == 0.0
     assert report["results"]["OpenCV DIS (medium)"]["EPE_all"] < 1.0  # real motion found
+
+
+def test_a_folder_that_is_not_a_benchmark_is_a_clear_error(tmp_path: Path) -> None:
+    (tmp_path / "training" / "flow_occ").mkdir(parents=True)
+    proc = _run(str(tmp_path), "--kitti", "--methods", "zero")
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert "flow_occ" in proc.stderr and f"did you mean {tmp_path / 'training'}" in proc.stderr
+    proc = _run(str(tmp_path / "training"), "--methods", "zero")  # empty: no pairs
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr and "error:" in proc.stderr
