@@ -23,7 +23,8 @@ def test_trained_on_names_generators_and_supervised_phases():
                                  "unsupervised (the paper's passes)")
     both = [*unsup, _phase("gen2", 1.0, 2)]
     text = trained_on(both)
-    assert "generator 1 and 2" in text
+    assert "generators 1 and 2" in text
+    assert "generators 1, 2 and 3" in trained_on([*both, _phase("gen3", 1.0, 3)])
     assert "supervised multi-scale EPE on the generator's exact flow in gen2" in text
     assert "p1" not in text.split("flow in")[1]
     assert "moving average" not in text

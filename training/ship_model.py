@@ -99,8 +99,10 @@ def trained_on(phases: list[dict[str, Any]]) -> str:
     signal = ("unsupervised (the paper's passes)" if not sup else
               "unsupervised (the paper's passes) in every phase, plus a supervised "
               f"multi-scale EPE on the generator's exact flow in {', '.join(sup)}")
-    return (f"procedural street scenes (training.synth, generator "
-            f"{' and '.join(map(str, gens))}), {signal}{_weights_text(phases[-1])}")
+    names = [str(g) for g in gens]
+    listed = names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+    return (f"procedural street scenes (training.synth, generator{'s' if len(names) > 1 else ''} "
+            f"{listed}), {signal}{_weights_text(phases[-1])}")
 
 
 def _weights_text(phase: dict[str, Any]) -> str:
