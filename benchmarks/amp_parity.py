@@ -9,6 +9,9 @@ with `run.amp=none` (fp32) and once with `run.amp=bf16`, then compares them:
 - the validation metrics at every validation step (relative difference of EPE / Fl);
 - seconds per iteration of each.
 
+Both runs start from the config's `model.init`, copied to WORK/init.pt before the first
+run (the bundled model can be replaced while the two run one after the other).
+
     python benchmarks/amp_parity.py --work runs/amp_check            # 300 iterations
     python benchmarks/amp_parity.py --work runs/amp_check --report-only
 
@@ -23,6 +26,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -46,8 +50,25 @@ def parse_args() -> argparse.Namespace:
     return p.parse_args()
 
 
-def run_one(args: argparse.Namespace, amp: str) -> Path:
-    """Train (or continue) the run of one precision; returns its directory."""
+def pinned_init(args: argparse.Namespace) -> Path | None:
+    """The config's starting checkpoint (`model.init`), copied into WORK once, so that
+    both runs start from the same weights even when the file at that path (e.g. the
+    bundled model) is replaced between them; None for a config that starts from scratch."""
+    from training.config import load_config
+
+    init = (load_config(args.config).get("model") or {}).get("init")
+    if not init:
+        return None
+    pinned = args.work / "init.pt"
+    if not pinned.is_file():
+        args.work.mkdir(parents=True, exist_ok=True)
+        with atomic_write(pinned) as tmp:
+            shutil.copyfile(init, tmp)
+    return pinned
+
+
+def run_one(args: argparse.Namespace, amp: str, init: Path | None) -> Path:
+    """Train (or continue) the run of one precision from `init`; returns its directory."""
     out = args.work / ("fp32" if amp == "none" else amp)
     h, w = (int(v) for v in args.size.lower().split("x"))
     if (out / "checkpoints").is_dir():
@@ -58,7 +79,8 @@ def run_one(args: argparse.Namespace, amp: str) -> Path:
                    "data.crop=null", "data.scale=[1.0,1.0]", f"run.val_every={args.val_every}",
                    f"run.ckpt_every={args.val_every}", f"run.keep_every={args.iters}",
                    "run.log_every=1", f"run.image_every={args.iters}",
-                   f"run.threads={args.threads}"):
+                   f"run.threads={args.threads}",
+                   *([f"model.init={init}"] if init else [])):
             cmd += ["--set", kv]
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
     log = args.work / f"{out.name}.log"
@@ -129,7 +151,8 @@ def report(args: argparse.Namespace) -> dict:
            "iterations": last, "size": args.size, "config": args.config,
            "s_per_it": {"fp32": s_per_it(t32), "bf16": s_per_it(t16)},
            "loss_windows": windows, "validation": vals}
-    atomic_write(args.work / "report.json", json.dumps(out, indent=2).encode())
+    with atomic_write(args.work / "report.json") as tmp:
+        Path(tmp).write_text(json.dumps(out, indent=2))
     print(f"\n{last} iterations each, {args.size}, {args.threads} thread(s); median s/it "
           f"fp32 {out['s_per_it']['fp32']:.2f}, bf16 {out['s_per_it']['bf16']:.2f} "
           f"({out['s_per_it']['fp32'] / out['s_per_it']['bf16']:.2f}x)\n")
@@ -155,8 +178,9 @@ def report(args: argparse.Namespace) -> dict:
 def main() -> int:
     args = parse_args()
     if not args.report_only:
+        init = pinned_init(args)
         for amp in AMPS:
-            run_one(args, amp)
+            run_one(args, amp, init)
     report(args)
     return 0
 
