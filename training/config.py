@@ -96,9 +96,9 @@ DEFAULTS: dict[str, Any] = {
     "run": {
         "device": "auto",          # auto | cpu | cuda | cuda:N
         # auto = bf16 on CPUs with AMX / AVX512-BF16, none (fp32) elsewhere and on CUDA;
-        # the default stays fp32 until a same-seed fp32/bf16 pair of runs is compared
+        # a same-seed fp32/bf16 pair of 300-iteration runs trained alike
         # (docs/training.md, "Mixed precision")
-        "amp": "none",             # auto | none | bf16 | fp16 (fp16 on CUDA only)
+        "amp": "auto",             # auto | none | bf16 | fp16 (fp16 on CUDA only)
         "threads": 0,              # torch CPU threads (0 = leave as is)
         "ckpt_every": 5000,
         "keep_every": 0,           # also keep iter_NNNNNNN.pt every N iterations (0 = no)
