@@ -20,7 +20,7 @@ data:
       seed_offset: 0
       noise: true
       cache_dir: runs/synth_cache
-      generator: 2
+      generator: 3
   val:
   - name: synth_val
     type: synthetic
