@@ -40,6 +40,9 @@ def _ema_config(tmp_path, decay=0.5):
                                                                       n_pairs=1),
                       ckpt_every=2, val_every=2, tensorboard=False)
     cfg["optim"].update(iters=4, ema_decay=decay)
+    # fp32, so that re-scoring the exported weights below (fp32) reproduces the logged
+    # validation to 1e-5; the default `auto` validates in bf16 on CPUs with native bf16
+    cfg["run"]["amp"] = "none"
     return resolve(cfg)
 
 
