@@ -72,10 +72,10 @@ def main(argv=None) -> int:
     if names[0] != "torch fp32" or set(names) - set(PATHS):
         ap.error(f"--paths: torch fp32 first, then any of {', '.join(PATHS)}")
     size = tuple(int(v) for v in args.size.split("x")) if args.size else None
+    layout = open_benchmark(args.bench, args.kitti, args.camera)  # before the models load
     ests = {n: FlowEstimator(args.checkpoint, "cpu", PATHS[n][1], size, engine=PATHS[n][0],
                              threads=args.threads) for n in names}
     chosen = {n: f"{e.engine} {e.precision}" for n, e in ests.items()}
-    layout = open_benchmark(args.bench, args.kitti, args.camera)
     ids = layout.pair_ids()[: args.limit]
     per = {n: [] for n in names}
     diff = {n: [] for n in names}

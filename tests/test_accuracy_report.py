@@ -173,3 +173,8 @@ def test_a_folder_that_is_not_a_benchmark_is_a_clear_error(tmp_path: Path) -> No
     assert "flow_occ" in proc.stderr and f"did you mean {tmp_path / 'training'}" in proc.stderr
     proc = _run(str(tmp_path / "training"), "--methods", "zero")  # empty: no pairs
     assert proc.returncode != 0 and "Traceback" not in proc.stderr and "error:" in proc.stderr
+    fast = subprocess.run([sys.executable, str(SCRIPT.with_name("accuracy_fast_paths.py")),
+                           str(tmp_path), "--kitti", "--paths", "torch fp32"],
+                          capture_output=True, text=True, cwd=REPO)
+    assert fast.returncode != 0 and "Traceback" not in fast.stderr
+    assert f"did you mean {tmp_path / 'training'}" in fast.stderr
