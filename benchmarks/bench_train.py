@@ -3,6 +3,7 @@ semantic-augmentation pass, backward + optimiser step).
 
     python benchmarks/bench_train.py --size 256x832 --batch 4 --iters 3
     python benchmarks/bench_train.py --size 128x384 --batch 4 --device cuda
+    python benchmarks/bench_train.py --size 128x384 --batch 2 --amp bf16 --compare-channels-last
 
 Uses real synthetic frames (training.synth.render_pair) so the semantic pass finds objects;
 the occluder cache is pre-filled (capacity 1) so every pass runs. Not a test.
@@ -31,6 +32,10 @@ def main() -> None:
     ap.add_argument("--amp", default="none")
     ap.add_argument("--model", default="final")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--compare-channels-last", action="store_true",
+                    help="alternate iterations between the contiguous and the channels-last "
+                         "memory format (model and inputs) and report both and their ratio; "
+                         "interleaved in one process, so shared load hits both alike")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -63,7 +68,7 @@ def main() -> None:
 
         img = batch["img1"].float().to(tr.device) / 255
         tr.cache.add_batch(img, batch["sem1"].to(tr.device),
-                           torch.zeros(args.batch, 2, h, w, device=tr.device), tr.sa_cfg, tr.gen)
+                           torch.zeros(args.batch, 2, h, w, device=tr.device), tr.aug_cfg, tr.gen)
         for cls in tr.cache.classes:
             if not tr.cache.ready(cls):
                 tr.cache.push(cls, {"img": torch.full((3, h // 8, w // 16), 128, dtype=torch.uint8,
@@ -75,16 +80,28 @@ def main() -> None:
                                     "pos": torch.tensor([h // 2, w // 2]),
                                     "flow": torch.tensor([3.0, 0.0], device=tr.device)}, tr.gen)
         keys = ("time/first_pass", "time/ar_pass", "time/sem_pass", "time/backward")
-        samples: dict[str, list[float]] = {k: [] for k in (*keys, "total")}
-        for i in range(args.warmup + args.iters):
+        formats = ([torch.contiguous_format, torch.channels_last] if args.compare_channels_last
+                   else [torch.contiguous_format])
+        samples = {f: {k: [] for k in (*keys, "total")} for f in formats}
+        for i in range(len(formats) * (args.warmup + args.iters)):
+            fmt = formats[i % len(formats)]
+            tr.model.to(memory_format=fmt)
+            step_batch = {k: v.contiguous(memory_format=fmt) if v.dim() == 4 else v
+                          for k, v in batch.items()}
             t0 = time.perf_counter()
-            logs = tr.step(batch)
+            logs = tr.step(step_batch)
             total = time.perf_counter() - t0
-            if i >= args.warmup:
+            if i // len(formats) >= args.warmup:
                 for k in keys:
-                    samples[k].append(logs.get(k, 0.0))
-                samples["total"].append(total)
-    res = {k.replace("time/", ""): statistics.median(v) for k, v in samples.items()}
+                    samples[fmt][k].append(logs.get(k, 0.0))
+                samples[fmt]["total"].append(total)
+    res = {k.replace("time/", ""): statistics.median(v)
+           for k, v in samples[torch.contiguous_format].items()}
+    if args.compare_channels_last:
+        cl = {k.replace("time/", ""): statistics.median(v)
+              for k, v in samples[torch.channels_last].items()}
+        res["channels_last"] = cl
+        res["channels_last_ratio"] = cl["total"] / res["total"]
     res.update(size=f"{h}x{w}", batch=args.batch, device=str(tr.device),
                threads=torch.get_num_threads(), model=args.model, amp=args.amp)
     if args.json:
@@ -92,8 +109,12 @@ def main() -> None:
     else:
         print(f"{res['size']} batch {args.batch} on {res['device']} ({res['threads']} threads, "
               f"{args.model}, amp {args.amp}): s/iteration, median of {args.iters}")
+        cl = res.get("channels_last")
+        print(f"  {'':<11} {'contiguous':>10}" + (f" {'channels-last':>14}" if cl else ""))
         for k in ("first_pass", "ar_pass", "sem_pass", "backward", "total"):
-            print(f"  {k:<11} {res[k]:.3f}")
+            print(f"  {k:<11} {res[k]:>10.3f}" + (f" {cl[k]:>14.3f}" if cl else ""))
+        if cl:
+            print(f"  channels-last / contiguous (total): {res['channels_last_ratio']:.3f}")
 
 
 if __name__ == "__main__":
