@@ -185,6 +185,30 @@ def per_class_table(rows: dict[str, dict], metric: str = "EPE") -> str:
     return "\n".join(lines)
 
 
+def magnitude_table(rows: dict[str, dict]) -> str:
+    """|gt| bands (rows) x methods: EPE / Fl / scale per cell (metrics.MAGNITUDE_BANDS).
+
+    scale = mean length of the prediction along the true direction over the mean true
+    length: under 1 the method shortens the flow of that band, over 1 it lengthens it."""
+    names = [n for n in rows if rows[n].get("by_magnitude")]
+    if not names:
+        return ""
+    bands = [metrics.band_name(lo, hi) for lo, hi in metrics.MAGNITUDE_BANDS]
+    first = rows[names[0]]["by_magnitude"]
+    lines = ["| true flow px | share % | " + " | ".join(names) + " |",
+             "|---" * (len(names) + 2) + "|"]
+    for band in bands:
+        if band not in first:
+            continue
+        cells = []
+        for n in names:
+            b = rows[n]["by_magnitude"].get(band)
+            scale = "-" if b is None or b["scale"] is None else f"{b['scale']:.3f}"
+            cells.append("-" if b is None else f"{b['EPE']:.2f} / {b['Fl']:.1f} / {scale}")
+        lines.append(f"| {band} | {first[band]['share']:.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def paired_difference(a: dict, b: dict, key: str, resamples: int = 10000,
                       seed: int = 0) -> dict[str, float] | None:
     """Mean of a - b over the pairs both report, with a 95 % bootstrap interval."""
@@ -236,12 +260,18 @@ def merged_reports(paths: list[Path]) -> dict[str, dict]:
     return rows
 
 
-def print_tables(rows: dict[str, dict], per_class: bool, compare: list[str]) -> None:
+def print_tables(rows: dict[str, dict], per_class: bool, compare: list[str],
+                 by_magnitude: bool = False) -> None:
     print(markdown_table(rows))
     if per_class:
         for metric in ("EPE", "Fl"):
             print(f"\nPer class, {metric} ({'px' if metric == 'EPE' else '%'}):\n")
             print(per_class_table(rows, metric))
+    if by_magnitude:
+        print("\nBy ground-truth magnitude (visible pixels where the benchmark marks them), "
+              "EPE px / Fl % / scale (flow length along the true direction over the true "
+              "length; 1 = unbiased):\n")
+        print(magnitude_table(rows))
     for line in compare_lines(rows, compare):
         print(line)
 
@@ -268,6 +298,8 @@ def main() -> int:
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="REPORT",
                         help="print the tables of earlier --out reports instead of running")
     parser.add_argument("--per-class", action="store_true", help="also print per-class tables")
+    parser.add_argument("--by-magnitude", action="store_true",
+                        help="also print EPE / Fl / length bias per ground-truth magnitude band")
     parser.add_argument("--compare", action="append", default=[], metavar="A:B",
                         help="paired difference of two methods over the pairs (repeatable)")
     parser.add_argument("--checkpoint", action="append", default=[], metavar="NAME=PATH",
@@ -296,7 +328,8 @@ def main() -> int:
     parser.add_argument("--out", type=Path, help="write the full JSON report here")
     args = parser.parse_args()
     if args.from_json:
-        print_tables(merged_reports(args.from_json), args.per_class, args.compare)
+        print_tables(merged_reports(args.from_json), args.per_class, args.compare,
+                     args.by_magnitude)
         return 0
     if args.bench is None:
         parser.error("give BENCH_DIR (or --from-json REPORT ...)")
@@ -347,7 +380,7 @@ def main() -> int:
                              f"{torch.get_num_threads()} threads", "results": rows}
         with atomic_write(args.out) as tmp:
             Path(tmp).write_text(json.dumps(report, indent=2, sort_keys=True))
-    print_tables(rows, args.per_class, args.compare)
+    print_tables(rows, args.per_class, args.compare, args.by_magnitude)
     return 0
 
 

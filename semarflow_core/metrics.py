@@ -6,7 +6,9 @@
 
 Regions: ``all`` (valid in flow_occ), ``noc`` (valid in flow_noc), ``occ`` (valid in
 flow_occ but not in flow_noc), ``fg`` / ``bg`` (split by obj_map), and a per-class
-table over a trainId map of frame 1 (as Table 5 of the paper).
+table over a trainId map of frame 1 (as Table 5 of the paper), and a table by
+ground-truth magnitude (`MAGNITUDE_BANDS`): where in the range of motions a method is
+imprecise, and whether it under- or over-estimates the length of the flow (``scale``).
 
 `evaluate_pair` returns the metrics of one image together with the raw counts, so
 that `aggregate` can either average per image (what the paper's code reports) or
@@ -26,6 +28,9 @@ from semarflow_core.labels import NUM_CLASSES, TRAIN_CLASSES, validate_label_map
 OUTLIER_ABS_PX = 3.0
 OUTLIER_REL = 0.05
 REGIONS = ("all", "noc", "occ", "fg", "bg")
+# |gt| bands in pixels (lower bound inclusive), for the table by magnitude
+MAGNITUDE_BANDS = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 80.0),
+                   (80.0, float("inf")))
 
 
 def endpoint_error(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -58,6 +63,39 @@ def _counts(err: np.ndarray, out: np.ndarray, mask: np.ndarray) -> list[float]:
     return [int(mask.sum()), float(err[mask].sum()), int(out[mask].sum())]
 
 
+def band_name(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g}" if np.isfinite(hi) else f"{lo:g}+"
+
+
+def _magnitude_counts(pred: np.ndarray, gt: np.ndarray, err: np.ndarray, out: np.ndarray,
+                      mask: np.ndarray) -> dict[str, list[float]]:
+    """Per |gt| band: [pixels, EPE sum, outliers, sum of the prediction's component along
+    the true direction, sum of |gt|] over `mask` (their ratio is the band's ``scale``)."""
+    g = np.asarray(gt, np.float64)
+    mag = np.sqrt(g[..., 0] ** 2 + g[..., 1] ** 2)
+    along = (np.asarray(pred, np.float64) * g).sum(axis=2) / np.maximum(mag, 1e-9)
+    counts = {}
+    for lo, hi in MAGNITUDE_BANDS:
+        m = mask & (mag >= lo) & (mag < hi)
+        if m.any():
+            counts[band_name(lo, hi)] = [*_counts(err, out, m), float(along[m].sum()),
+                                         float(mag[m].sum())]
+    return counts
+
+
+def _magnitude_table(counts: dict[str, list[float]]) -> dict[str, dict[str, float]]:
+    total = sum(c[0] for c in counts.values())
+    ordered = [band_name(lo, hi) for lo, hi in MAGNITUDE_BANDS]
+    return {name: {"share": 100.0 * counts[name][0] / max(total, 1),
+                   "EPE": counts[name][1] / counts[name][0],
+                   "Fl": 100.0 * counts[name][2] / counts[name][0],
+                   # None where every true flow of the band is zero (no direction)
+                   "scale": counts[name][3] / counts[name][4] if counts[name][4] > 0
+                   else None,
+                   "pixels": int(counts[name][0])}
+            for name in ordered if name in counts}
+
+
 def _metrics_from_counts(counts: dict[str, list[float]]) -> dict[str, float]:
     result: dict[str, float] = {}
     for region, (n, epe_sum, n_out) in counts.items():
@@ -80,7 +118,10 @@ def evaluate_pair(
     pred, gt: H x W x 2; valid_occ: H x W (valid in flow_occ); valid_noc: H x W (flow_noc
     valid), obj_map: H x W (> 0 = moving object), semantic: H x W trainIds of frame 1.
     Returns ``EPE_*``/``Fl_*`` for every region the inputs allow, ``per_class`` when a
-    semantic map is given, and ``counts`` (raw sums used by `aggregate`).
+    semantic map is given, ``by_magnitude`` (per |gt| band, over the visible pixels where
+    valid_noc is given, else all valid ones: share, EPE, Fl and ``scale`` = the mean length
+    of the prediction along the true direction over the mean true length, 1 = unbiased),
+    and ``counts`` / ``magnitude_counts`` (raw sums used by `aggregate`).
     """
     pred = np.asarray(pred)
     gt = np.asarray(gt)
@@ -112,6 +153,9 @@ def evaluate_pair(
         counts["bg"] = _counts(err, out, occ & ~obj)
     result: dict[str, Any] = _metrics_from_counts(counts)
     result["counts"] = counts
+    mag_counts = _magnitude_counts(pred, gt, err, out, noc if noc is not None else occ)
+    result["magnitude_counts"] = mag_counts
+    result["by_magnitude"] = _magnitude_table(mag_counts)
     if semantic is not None:
         sem = validate_label_map(semantic, "trainid", source="semantic map",
                                  hint="trainIds (convert labelIds first)")
@@ -142,13 +186,13 @@ def _per_class_table(
 
 
 def _sum_counts(per_image: Iterable[dict[str, list[float]]]) -> dict[str, list[float]]:
-    """Add up [pixels, EPE sum, outliers] per key over images."""
+    """Add up the count lists ([pixels, EPE sum, outliers, ...]) per key over images."""
     totals: dict[str, list[float]] = {}
     for counts in per_image:
         for key, c in counts.items():
-            t = totals.setdefault(key, [0, 0.0, 0])
-            for i in range(3):
-                t[i] += c[i]
+            t = totals.setdefault(key, [0] * len(c))
+            for i, v in enumerate(c):
+                t[i] += v
     return totals
 
 
@@ -158,7 +202,7 @@ def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, 
     Per image (default, as the paper's code): each metric is the mean of the per-image
     values over the images where that region is non-empty. ``pooled=True`` (KITTI devkit):
     errors and outliers summed over all pixels of all images.
-    Per-class rows are always pooled (shares are meaningless per image).
+    Per-class and per-magnitude rows are always pooled (shares are meaningless per image).
     """
     if not results:
         raise InputError("nothing to aggregate: no evaluated pairs")
@@ -176,4 +220,7 @@ def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, 
         class_totals = _sum_counts(r["class_counts"] for r in results)
         ordered = {n: class_totals[n] for n in TRAIN_CLASSES if n in class_totals}
         summary["per_class"] = _per_class_table(ordered, int(totals["all"][0]))
+    if all("magnitude_counts" in r for r in results):
+        summary["by_magnitude"] = _magnitude_table(
+            _sum_counts(r["magnitude_counts"] for r in results))
     return summary

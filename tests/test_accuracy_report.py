@@ -18,6 +18,8 @@ def _row(epe: list[float], per_class: dict[str, tuple[float, float, float]]) -> 
     row["per_pair"] = {f"{i:06d}": {"EPE_all": e, "Fl_all": 10 * e, "Fl_fg": None}
                        for i, e in enumerate(epe)}
     row["per_class"] = {c: {"EPE": e, "Fl": f, "share": s} for c, (e, f, s) in per_class.items()}
+    row["by_magnitude"] = {"0-5": {"EPE": epe[0], "Fl": 1.0, "scale": 0.9, "share": 70.0},
+                           "20-40": {"EPE": epe[-1], "Fl": 50.0, "scale": 1.05, "share": 30.0}}
     return row
 
 
@@ -34,9 +36,13 @@ def test_merged_reports_tables_and_paired_difference(tmp_path: Path) -> None:
                                                     "road": (1.0, 5.0, 60.0)})}}))
     b.write_text(json.dumps({"results": {"B": _row([3.0, 4.0, 5.0, 6.0],
                                                    {"car": (7.0, 70.0, 10.0)})}}))
-    proc = _run("--from-json", str(a), str(b), "--per-class", "--compare", "A:B")
+    proc = _run("--from-json", str(a), str(b), "--per-class", "--compare", "A:B",
+                "--by-magnitude")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
+    # by magnitude: bands in order of size, EPE / Fl / scale per method
+    assert out.index("| 0-5 | 70.0 | 1.00 / 1.0 / 0.900 | 3.00 / 1.0 / 0.900 |") < out.index(
+        "| 20-40 | 30.0 | 4.00 / 50.0 / 1.050 | 6.00 / 50.0 / 1.050 |")
     assert "| A | 2.500 |" in out and "| B | 4.500 |" in out
     # classes ordered by share; a class a method lacks is "-"
     assert out.index("| road | 60.00 | 1.00 | - |") < out.index("| car | 10.00 | 5.00 | 7.00 |")

@@ -64,6 +64,10 @@ def test_eval_single_file_table(kitti_dir, capsys):
     assert main(["eval", str(d / "pred" / "000000_10.png"), str(d / "gt" / "000000_10.png")]) == 0
     out = capsys.readouterr().out
     assert "all" in out and "20.00" in out
+    # the table by |gt|: the 8 outliers (+20 px on both components) lie in the pairs' 0-5
+    # and 5-10 px bands (random gt up to 14 px), so those rows show outliers and EPE
+    rows = [line.split() for line in out.splitlines() if line.split()[:1] in (["0-5"], ["5-10"])]
+    assert rows and sum(float(r[3]) for r in rows) > 0 and all(float(r[2]) > 0 for r in rows)
 
 
 @pytest.mark.parametrize("case", ["missing", "size", "corrupt", "no_pred"])

@@ -57,3 +57,25 @@ def test_aggregate_per_image_vs_pooled():
 def test_size_mismatch_is_an_input_error():
     with pytest.raises(InputError, match="prediction is 3x2, ground truth 4x2"):
         metrics.evaluate_pair(np.zeros((2, 3, 2)), np.zeros((2, 4, 2)), np.ones((2, 4), bool))
+
+
+def test_by_magnitude_bands_and_length_bias():
+    # one row of pixels: |gt| 2, 8, 30 px (bands 0-5, 5-10, 20-40) and one 30 px pixel
+    # that is not visible (noc False: left out of the table)
+    gt = np.array([[[2.0, 0.0], [0.0, 8.0], [30.0, 0.0], [30.0, 0.0]]], np.float32)
+    pred = gt * 0.8  # every flow 20 % too short
+    valid = np.ones((1, 4), bool)
+    noc = np.array([[True, True, True, False]])
+    res = metrics.evaluate_pair(pred, gt, valid, noc)
+    table = res["by_magnitude"]
+    assert list(table) == ["0-5", "5-10", "20-40"]
+    assert all(row["scale"] == pytest.approx(0.8) for row in table.values())
+    assert table["20-40"] == {"share": pytest.approx(100 / 3), "EPE": pytest.approx(6.0),
+                              "Fl": 100.0, "scale": pytest.approx(0.8), "pixels": 1}
+    assert table["0-5"]["Fl"] == 0.0  # 0.4 px off: an inlier
+    # pooled over images: a second image whose 30 px flow is 10 % too long
+    gt2 = np.array([[[30.0, 0.0]]], np.float32)
+    res2 = metrics.evaluate_pair(gt2 * 1.1, gt2, np.ones((1, 1), bool))  # no noc: all valid
+    band = metrics.aggregate([res, res2])["by_magnitude"]["20-40"]
+    assert band["pixels"] == 2 and band["scale"] == pytest.approx((24 + 33) / 60)
+    assert band["EPE"] == pytest.approx((6 + 3) / 2)

@@ -167,6 +167,14 @@ def format_table(summary: dict[str, Any]) -> str:
         lines += ["", f"{'class':<15}{'share (%)':>10}{'EPE (px)':>10}{'Fl (%)':>10}"]
         for name, row in summary["per_class"].items():
             lines.append(f"{name:<15}{row['share']:>10.2f}{row['EPE']:>10.3f}{row['Fl']:>10.2f}")
+    if summary.get("by_magnitude"):
+        lines += ["", "by ground-truth magnitude (visible pixels where a noc map is given; "
+                      "scale: flow length along the true direction / true length)",
+                  f"{'|gt| px':<15}{'share (%)':>10}{'EPE (px)':>10}{'Fl (%)':>10}{'scale':>8}"]
+        for band, row in summary["by_magnitude"].items():
+            scale = "-" if row["scale"] is None else f"{row['scale']:.3f}"
+            lines.append(f"{band:<15}{row['share']:>10.2f}{row['EPE']:>10.3f}"
+                         f"{row['Fl']:>10.2f}{scale:>8}")
     return "\n".join(lines)
 
 
