@@ -92,6 +92,7 @@ class ReplaySummary:
     device: str = ""
     precision: str = ""
     engine: str = ""
+    refine: str = "none"
 
     @property
     def fps(self) -> float:
@@ -103,7 +104,9 @@ class ReplaySummary:
             f"replayed {self.in_bag} -> {self.out_bag}",
             f"pairs processed: {self.pairs_processed} (synchronized frames: "
             f"{self.frames_synced}) in {self.elapsed_s:.1f} s, {self.fps:.2f} pairs/s "
-            f"({self.engine} {self.precision} on {self.device}; model {self.model_s:.1f} s, "
+            f"({self.engine} {self.precision} on {self.device}"
+            f"{'' if self.refine == 'none' else f', {self.refine} refinement'}; "
+            f"model {self.model_s:.1f} s, "
             f"post-processing and writing {self.post_s:.1f} s on a second thread)",
         ]
         if self.skipped:
@@ -135,6 +138,7 @@ class ReplaySummary:
             "device": self.device,
             "precision": self.precision,
             "engine": self.engine,
+            "refine": self.refine,
             "elapsed_s": self.elapsed_s,
         }
 
@@ -142,7 +146,8 @@ class ReplaySummary:
 def _plain(obj: Any) -> Any:
     """Strip the raw count tables of `metrics` results and make numbers JSON-plain."""
     if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items() if k not in ("counts", "class_counts")}
+        return {k: _plain(v) for k, v in obj.items()
+                if k not in ("counts", "class_counts", "magnitude_counts")}
     if isinstance(obj, (list, tuple)):
         return [_plain(v) for v in obj]
     if isinstance(obj, np.generic):
@@ -264,6 +269,7 @@ def replay_bag(
     precision: str = "auto",
     input_size: tuple[int, int] | None = None,
     engine: str = "auto",
+    refine: str = "none",
     image_topic: str = DEFAULT_IMAGE_TOPIC,
     semantic_topic: str = DEFAULT_SEMANTIC_TOPIC,
     gt_topic: str | None = None,
@@ -309,7 +315,8 @@ def replay_bag(
     with BagReader(in_bag) as reader:
         has_gt, gt_topic = _check_topics(reader, image_topic, gt_topic, copy_input)
         if estimator is None:
-            estimator = _build_estimator(checkpoint, device, precision, input_size, engine)
+            estimator = _build_estimator(checkpoint, device, precision, input_size, engine,
+                                         refine)
         uses_sem = bool(estimator.uses_semantics)
         if uses_sem:
             bag_topics.require_semantic_topic(reader, semantic_topic, model_optional=True)
@@ -321,8 +328,8 @@ def replay_bag(
         specs = {t: reader.copy_spec(t) for t in reader.topics} if copy_input else {}
         total = reader.counts.get(image_topic, 0) if start_s is None and end_s is None else None
         bar = _progress(total, progress)
-        for key in ("device", "precision", "engine"):
-            setattr(summary, key, str(getattr(estimator, key, "")))
+        for key in ("device", "precision", "engine", "refine"):
+            setattr(summary, key, str(getattr(estimator, key, "none" if key == "refine" else "")))
         gt = _GroundTruth(summary, post_skipped) if has_gt else None
         writer = BagWriter(out_bag, storage, overwrite=overwrite)
         t_start = time.perf_counter()
@@ -462,11 +469,12 @@ class _Output:
 
 
 def _build_estimator(checkpoint: Any, device: str, precision: str,
-                     input_size: tuple[int, int] | None, engine: str = "auto") -> Any:
+                     input_size: tuple[int, int] | None, engine: str = "auto",
+                     refine: str = "none") -> Any:
     from semarflow_core.estimator import FlowEstimator
 
     kwargs: dict[str, Any] = {"checkpoint": checkpoint, "device": device,
-                              "precision": precision, "engine": engine}
+                              "precision": precision, "engine": engine, "refine": refine}
     if input_size is not None:
         kwargs["input_size"] = tuple(input_size)
     return FlowEstimator(**kwargs)  # trainIds: labelIds are converted on decoding

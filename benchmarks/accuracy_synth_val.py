@@ -59,12 +59,13 @@ def zero(img1, _img2, _s1, _s2) -> np.ndarray:
 
 
 def model_method(checkpoint: str | None, precision: str,
-                 input_size: tuple[int, int] | None = None, engine: str = "torch") -> FlowFn:
+                 input_size: tuple[int, int] | None = None, engine: str = "torch",
+                 refine: str = "none") -> FlowFn:
     from semarflow_core.estimator import FlowEstimator
 
     kwargs = {"input_size": input_size} if input_size else {}
     est = FlowEstimator(checkpoint=checkpoint, device="cpu", precision=precision,
-                        engine=engine, **kwargs)
+                        engine=engine, refine=refine, **kwargs)
 
     def fn(img1, img2, s1, s2):
         if est.uses_semantics:
@@ -309,6 +310,9 @@ def main() -> int:
     parser.add_argument("--engine", default="torch",
                         help="inference engine of the model rows (torch = the reference; "
                              "auto = the node's default path; openvino, onnxruntime)")
+    parser.add_argument("--refine", default="none",
+                        help="refinement of the model rows: comma list of none, variational "
+                             "(semarflow_core.refine; a row per choice)")
     parser.add_argument("--input-sizes", default="",
                         help="network sizes to evaluate, e.g. 256x832,128x384 (default: the "
                              "estimator's default)")
@@ -342,6 +346,11 @@ def main() -> int:
     sem_modes = args.semantics.split(",")
     if any(m not in SEMANTICS for m in sem_modes):
         parser.error(f"--semantics: choose from {', '.join(SEMANTICS)}")
+    from semarflow_core.refine import REFINERS
+
+    refiners = args.refine.split(",")
+    if any(r not in REFINERS for r in refiners):
+        parser.error(f"--refine: choose from {', '.join(REFINERS)}")
     methods: dict[str, tuple[FlowFn, str]] = {}
     for m in args.methods.split(","):
         if m == "zero":
@@ -360,10 +369,12 @@ def main() -> int:
                 for size in sizes or [None]:
                     tag = f" @{size[0]}x{size[1]}" if size else ""
                     for prec in args.precisions.split(","):
-                        fn = model_method(path, prec, size, args.engine)
-                        for sem in sem_modes:
-                            label = "" if sem == "true" else f" sem={sem}"
-                            methods[f"{name}{tag} {prec}{label}"] = (fn, sem)
+                        for refine in refiners:
+                            fn = model_method(path, prec, size, args.engine, refine)
+                            extra = "" if refine == "none" else f" +{refine}"
+                            for sem in sem_modes:
+                                label = "" if sem == "true" else f" sem={sem}"
+                                methods[f"{name}{tag} {prec}{extra}{label}"] = (fn, sem)
         else:
             raise SystemExit(f"error: unknown method {m!r}")
     check_compare_names(list(methods), args.compare)  # a typo fails now, not after the run

@@ -12,6 +12,8 @@
     precision: "auto"
     # Inference engine: auto (openvino on the CPU, torch on CUDA), torch, openvino or onnxruntime (CPU fp32); graph engines export once and cache (read-only)
     engine: "auto"
+    # Flow refinement at the image resolution: none, or variational (OpenCV's variational refinement: more precise flow, about 0.1 s more per 256 x 832 pair on one CPU thread) (read-only)
+    refine: "none"
     # Network input height in px (multiple of 64); 0 = the model's recommended size (read-only)
     input_height: 0
     # Network input width in px (multiple of 64); 0 = the model's recommended size (read-only)

@@ -32,6 +32,7 @@ from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.flow_resize import resize_flow
 from semarflow_core.labels import LABEL_FORMATS
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
+from semarflow_core.refine import check_refine, refine_flow
 
 __all__ = ["DEFAULT_CHECKPOINT", "DEVICES", "ENGINES", "LABEL_FORMATS", "PRECISIONS",
            "FlowEstimator", "FlowResult", "prepare_for_inference"]
@@ -94,12 +95,15 @@ class FlowEstimator:
     was chosen. The graph engines export the model once per (checkpoint, size) into the
     cache (`semarflow_core.engines.cache`). threads: CPU threads of the engine (default:
     torch's intra-op thread count; for the torch engine it sets that process-wide count).
+    refine: none | variational (`semarflow_core.refine`: OpenCV's variational refinement of
+    the flow at the input resolution, about 0.1 s per 256 x 832 pair on one thread).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
                  precision: str = "auto", input_size: tuple[int, int] | None = None,
                  label_format: str = "trainid", engine: str = "auto",
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, refine: str = "none") -> None:
+        self.refine = check_refine(refine)
         if engine not in ENGINES:
             raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         if threads is not None and int(threads) < 1:
@@ -145,8 +149,9 @@ class FlowEstimator:
     def describe(self) -> str:
         """e.g. 'openvino bf16 on cpu, 128x384, 2 threads' (diagnostics, logs)."""
         h, w = self.input_size
+        refined = "" if self.refine == "none" else f", {self.refine} refinement"
         return (f"{self.engine} {self.precision} on {self.device}, {h}x{w}, "
-                f"{self.threads} thread{'s' if self.threads != 1 else ''}")
+                f"{self.threads} thread{'s' if self.threads != 1 else ''}{refined}")
 
     @property
     def uses_semantics(self) -> bool:
@@ -241,4 +246,7 @@ class FlowEstimator:
             fw, bw = run(imgs, labs, backward)
             fw = self._to_input_pixels(fw, shape)
             bw = self._to_input_pixels(bw, shape) if backward else None
+        fw = refine_flow(self.refine, image1, image2, fw)
+        if bw is not None:
+            bw = refine_flow(self.refine, image2, image1, bw)
         return FlowResult(fw, bw)

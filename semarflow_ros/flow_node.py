@@ -130,7 +130,7 @@ class FlowNode(Node):
             self.estimator = FlowEstimator(
                 checkpoint=v["checkpoint"] or None, device=v["device"],
                 precision=v["precision"], input_size=node_params.network_size(v),
-                label_format="trainid", engine=v["engine"])
+                label_format="trainid", engine=v["engine"], refine=v["refine"])
         except SemarflowError as exc:
             raise NodeConfigError(f"cannot load the model: {exc}") from None
         except (RuntimeError, ValueError, OSError) as exc:  # e.g. CUDA unavailable
@@ -369,6 +369,7 @@ class FlowNode(Node):
             "device": str(self.estimator.device),
             "precision": str(self.estimator.precision),
             "engine": str(self.estimator.engine),
+            "refine": str(self.estimator.refine),
             "threads": str(self.estimator.threads),
             "input_size": "{}x{}".format(*self.estimator.input_size),
             "uses_semantics": str(self.uses_semantics).lower(),

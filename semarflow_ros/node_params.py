@@ -15,6 +15,7 @@ from semarflow_core.boundaries import BoundarySettings
 from semarflow_core.engines import DEVICE_HELP, ENGINES, PRECISIONS, check_device
 from semarflow_core.errors import InputError
 from semarflow_core.labels import LABEL_FORMATS, resolve_classes
+from semarflow_core.refine import REFINERS
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
 SEMANTIC_FORMATS = LABEL_FORMATS
@@ -47,6 +48,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "Inference engine: auto (openvino on the CPU, torch on CUDA), torch, openvino "
               "or onnxruntime (CPU fp32); graph engines export once and cache",
               choices=ENGINES, read_only=True),
+    ParamSpec("refine", "none",
+              "Flow refinement at the image resolution: none, or variational (OpenCV's "
+              "variational refinement: more precise flow, about 0.1 s more per 256 x 832 pair "
+              "on one CPU thread)", choices=REFINERS, read_only=True),
     ParamSpec("input_height", 0,
               "Network input height in px (multiple of 64); 0 = the model's recommended size",
               lo=0, hi=2048, step=64, read_only=True),

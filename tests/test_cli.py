@@ -5,6 +5,7 @@ import pytest
 
 from semarflow_core.engines import ENGINES, PRECISIONS
 from semarflow_core.labels import LABEL_FORMATS
+from semarflow_core.refine import REFINERS
 from semarflow_ros.cli import COMMANDS, build_command_parser, main
 
 
@@ -47,13 +48,15 @@ def _parse(name, extra):
 
 def test_model_commands_share_one_device_and_option_list():
     """infer, replay, bench and demo take the same --device names (cuda:N too, like the
-    node) and the engine / precision lists of semarflow_core.engines."""
+    node), the engine / precision lists of semarflow_core.engines and --refine."""
     for name in MODEL_COMMANDS:
         assert _parse(name, ["--device", "cuda:1"]).device == "cuda:1", name
         assert _parse(name, []).device == "auto", name
         options = _options(name)
         assert tuple(options["engine"].choices) == ENGINES, name
         assert tuple(options["precision"].choices) == PRECISIONS, name
+        assert tuple(options["refine"].choices) == REFINERS, name
+        assert options["refine"].default == "none", name
         assert options["checkpoint"].default is None, name
         for bad in ("gpu", "cuda:x", "cuda:", "CPU"):
             with pytest.raises(SystemExit) as exc:

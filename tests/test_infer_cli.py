@@ -70,6 +70,15 @@ def test_infer_writes_every_format(scene, tmp_path, capsys):
     assert valid.all()
 
 
+def test_infer_refine_variational_is_the_refined_estimate(scene, tmp_path):
+    out = tmp_path / "f.npy"
+    assert main(_args(scene, "--out", str(out), "--refine", "variational")) == 0
+    est = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128),
+                        refine="variational")
+    imgs = [np.asarray(Image.open(scene / n)) for n in ("a.png", "b.png", "sa.png", "sb.png")]
+    np.testing.assert_allclose(np.load(out), est.estimate(*imgs).forward, atol=1e-5)
+
+
 @pytest.mark.parametrize("edit, match", [
     (lambda a, r: a.__setitem__(1, str(r / "missing.png")), "image not found"),
     (lambda a, r: a.__setitem__(a.index("--out") + 1, str(r / "x.txt")), "unknown flow file"),

@@ -168,7 +168,8 @@ def test_parameter_checks():
         assert node_params.check("device", device) is None, device
     bad = {"input_width": 100, "device": "tpu", "precision": "int8", "queue_size": 0,
            "boundary_relative": float("nan"), "publish_color": 1, "boundary_classes": ["x"],
-           "max_frame_gap": 0.0, "semantic_format": "ade", "engine": "tensorrt"}
+           "max_frame_gap": 0.0, "semantic_format": "ade", "engine": "tensorrt",
+           "refine": "bilateral"}
     for name, value in bad.items():
         assert node_params.check(name, value), name
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from semarflow_core.engines import DEVICE_HELP, ENGINES, PRECISIONS, check_device
 from semarflow_core.errors import InputError
 from semarflow_core.labels import LABEL_FORMATS
+from semarflow_core.refine import REFINERS
 
 
 def size_arg(text: str) -> tuple[int, int]:
@@ -92,7 +93,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, *, size_flag: str | Non
                         size_default: tuple[int, int] | None = None,
                         size_help: str | None = None) -> None:
     """The model options every command that runs `FlowEstimator` takes, in one place:
-    --checkpoint, --device, --precision, --engine and the network size (`size_flag`,
+    --checkpoint, --device, --precision, --engine, --refine and the network size (`size_flag`,
     multiples of 64; None leaves it out). Option lists come from `semarflow_core.engines`."""
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="model checkpoint (default: the bundled semarflow_core/weights "
@@ -105,6 +106,10 @@ def add_model_arguments(parser: argparse.ArgumentParser, *, size_flag: str | Non
     parser.add_argument("--engine", default="auto", choices=ENGINES,
                         help="auto (default): openvino on the CPU, torch on CUDA; the graph "
                              "engines export the model once and cache it")
+    parser.add_argument("--refine", default="none", choices=REFINERS,
+                        help="none (default) or variational: OpenCV's variational refinement "
+                             "of the flow at the image resolution (more precise, about 0.1 s "
+                             "per 256 x 832 pair on one CPU thread)")
     if size_flag is not None:
         parser.add_argument(size_flag, type=network_size_arg, default=size_default,
                             metavar="HxW",

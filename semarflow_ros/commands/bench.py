@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     est = FlowEstimator(ckpt, device=args.device, precision=args.precision,
-                        input_size=args.size, engine=args.engine, threads=args.threads)
+                        input_size=args.size, engine=args.engine, threads=args.threads,
+                        refine=args.refine)
     load_s = time.perf_counter() - t0
     device = est.device
 

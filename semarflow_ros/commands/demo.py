@@ -121,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
     sample = ensure_sample_bag(out / "sample_drive", args.frames, not args.no_progress)
     kwargs = {"input_size": args.input_size} if args.input_size else {}
     estimator = FlowEstimator(checkpoint=args.checkpoint, device=args.device,
-                              precision=args.precision, engine=args.engine, **kwargs)
+                              precision=args.precision, engine=args.engine,
+                              refine=args.refine, **kwargs)
     out_bag = out / "demo"
     summary = replay_bag(sample, out_bag, estimator=estimator, copy_input=True,
                          overwrite=True, progress=not args.no_progress,

@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
     est = FlowEstimator(args.checkpoint, device=args.device, precision=args.precision,
                         input_size=args.size, label_format=args.label_format,
-                        engine=args.engine)
+                        engine=args.engine, refine=args.refine)
     if est.uses_semantics and lab1 is None:
         raise InputError(f"the {est.config.name} model needs semantic maps: "
                          "semarflow infer IMG1 IMG2 SEM1 SEM2 --out FLOW")

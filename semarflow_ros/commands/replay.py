@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         precision=args.precision,
         input_size=args.input_size,
         engine=args.engine,
+        refine=args.refine,
         image_topic=args.image_topic,
         semantic_topic=args.semantic_topic,
         gt_topic=args.gt_topic,

@@ -1,0 +1,77 @@
+"""Variational refinement of a flow at the image resolution (semarflow_core.refine) and the
+`refine` option of FlowEstimator, the commands and the node parameter table."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from semarflow_core.checkpoint import save_checkpoint
+from semarflow_core.errors import InputError
+from semarflow_core.estimator import FlowEstimator
+from semarflow_core.model import ModelConfig, build_model
+from semarflow_core.refine import REFINERS, refine_flow, variational_refine
+
+
+def _textured_pair(shift: tuple[float, float], h: int = 96, w: int = 160):
+    """Smooth random texture and the same texture moved by `shift` (x, y) px."""
+    rng = np.random.default_rng(0)
+    base = cv2.GaussianBlur(rng.uniform(0, 255, (h + 40, w + 40, 3)).astype(np.float32),
+                            (0, 0), 2.0)
+    base = cv2.normalize(base, None, 0, 255, cv2.NORM_MINMAX)
+    img1 = base[20:20 + h, 20:20 + w]
+    dx, dy = shift
+    # frame 2 at x + flow shows what frame 1 shows at x: frame2(x) = frame1(x - shift)
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    img2 = cv2.warpAffine(base, m, (w + 40, h + 40), flags=cv2.INTER_CUBIC)[20:20 + h, 20:20 + w]
+    return img1.astype(np.uint8), img2.astype(np.uint8)
+
+
+def test_variational_refinement_moves_a_coarse_flow_towards_the_true_one():
+    shift = (1.6, -0.7)
+    img1, img2 = _textured_pair(shift)
+    coarse = np.zeros((*img1.shape[:2], 2), np.float32)
+    coarse[..., 0], coarse[..., 1] = 1.3, -0.7  # 0.3 px off
+    before = coarse.copy()
+    refined = variational_refine(img1, img2, coarse)
+    assert np.array_equal(coarse, before)  # the input flow is not refined in place
+    inner = (slice(10, -10), slice(10, -10))
+    err_before = np.linalg.norm(coarse[inner] - shift, axis=-1).mean()
+    err_after = np.linalg.norm(refined[inner] - shift, axis=-1).mean()
+    assert refined.shape == coarse.shape and refined.dtype == np.float32
+    # OpenCV's default weights move a uniform offset slowly (about 12 % here): a no-op
+    # or a step the wrong way fails
+    assert err_after < 0.95 * err_before, (err_before, err_after)
+    assert refine_flow("none", img1, img2, coarse) is coarse
+
+
+def test_unknown_refiner_is_an_input_error():
+    assert REFINERS == ("none", "variational")
+    img = np.zeros((8, 8, 3), np.uint8)
+    with pytest.raises(InputError, match="refine must be one of none, variational"):
+        refine_flow("bilateral", img, img, np.zeros((8, 8, 2), np.float32))
+
+
+def test_estimator_refines_forward_and_backward_flow(tmp_path):
+    torch.manual_seed(0)
+    path = tmp_path / "m.pt"
+    cfg = ModelConfig.final()
+    save_checkpoint(path, cfg, build_model(cfg).state_dict(), {})
+    img1, img2 = _textured_pair((2.0, 0.0), h=70, w=140)
+    labels = np.zeros(img1.shape[:2], np.uint8)
+    plain = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch")
+    refined = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch",
+                            refine="variational")
+    assert refined.refine == "variational" and "variational refinement" in refined.describe()
+    a = plain.estimate(img1, img2, labels, labels, backward=True)
+    b = refined.estimate(img1, img2, labels, labels, backward=True)
+    np.testing.assert_allclose(b.forward, variational_refine(img1, img2, a.forward), atol=1e-5)
+    np.testing.assert_allclose(b.backward, variational_refine(img2, img1, a.backward), atol=1e-5)
+    # an untrained network is far off; the refinement pulls it towards the true 2 px
+    inner = (slice(10, -10), slice(10, -10))
+    assert (np.abs(b.forward[inner][..., 0] - 2.0).mean()
+            < np.abs(a.forward[inner][..., 0] - 2.0).mean())
+    with pytest.raises(InputError, match="refine must be one of"):
+        FlowEstimator(path, device="cpu", input_size=(64, 128), refine="median")
