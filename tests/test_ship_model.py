@@ -25,6 +25,11 @@ def test_trained_on_names_generators_and_supervised_phases():
     text = trained_on(both)
     assert "generators 1 and 2" in text
     assert "generators 1, 2 and 3" in trained_on([*both, _phase("gen3", 1.0, 3)])
+    # a run that switched generator at a resume: its config names only the last one
+    switched = _phase("long", 1.0, 3)
+    switched["config_changes"] = ["iteration 800 with --set data.stages.0.dataset.generator=2",
+                                  "iteration 3200 with --set run.threads=1"]
+    assert "generators 1, 2 and 3" in trained_on([*unsup, switched])
     assert "supervised multi-scale EPE on the generator's exact flow in gen2" in text
     assert "p1" not in text.split("flow in")[1]
     assert "moving average" not in text

@@ -92,9 +92,17 @@ def _is_supervised(phase: dict[str, Any]) -> bool:
     return float(sup.get("weight", 0.0) or 0.0) > 0.0
 
 
+def _resumed_generators(phase: dict[str, Any]) -> set[int]:
+    """Generators a phase switched to at a resume (`--set ...generator=N` in its
+    config_changes): its final config names only the last one."""
+    return {int(m) for change in phase.get("config_changes", [])
+            for m in re.findall(r"dataset\.generator=(\d+)", change)}
+
+
 def trained_on(phases: list[dict[str, Any]]) -> str:
     """One line: the data and the training signal of every phase."""
-    gens = sorted({d.get("generator", 1) for p in phases for d in p["train_data"]})
+    gens = sorted({d.get("generator", 1) for p in phases for d in p["train_data"]}
+                  | {g for p in phases for g in _resumed_generators(p)})
     sup = [p["run"] for p in phases if _is_supervised(p)]
     signal = ("unsupervised (the paper's passes)" if not sup else
               "unsupervised (the paper's passes) in every phase, plus a supervised "
