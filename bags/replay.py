@@ -328,8 +328,9 @@ def replay_bag(
         specs = {t: reader.copy_spec(t) for t in reader.topics} if copy_input else {}
         total = reader.counts.get(image_topic, 0) if start_s is None and end_s is None else None
         bar = _progress(total, progress)
-        for key in ("device", "precision", "engine", "refine"):
-            setattr(summary, key, str(getattr(estimator, key, "none" if key == "refine" else "")))
+        for key in ("device", "precision", "engine"):
+            setattr(summary, key, str(getattr(estimator, key, "")))
+        summary.refine = str(getattr(estimator, "refine", "none"))
         gt = _GroundTruth(summary, post_skipped) if has_gt else None
         writer = BagWriter(out_bag, storage, overwrite=overwrite)
         t_start = time.perf_counter()

@@ -32,7 +32,7 @@ from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.flow_resize import resize_flow
 from semarflow_core.labels import LABEL_FORMATS
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
-from semarflow_core.refine import check_refine, refine_flow
+from semarflow_core.refine import check_refine, refine_flows
 
 __all__ = ["DEFAULT_CHECKPOINT", "DEVICES", "ENGINES", "LABEL_FORMATS", "PRECISIONS",
            "FlowEstimator", "FlowResult", "prepare_for_inference"]
@@ -246,7 +246,4 @@ class FlowEstimator:
             fw, bw = run(imgs, labs, backward)
             fw = self._to_input_pixels(fw, shape)
             bw = self._to_input_pixels(bw, shape) if backward else None
-        fw = refine_flow(self.refine, image1, image2, fw)
-        if bw is not None:
-            bw = refine_flow(self.refine, image2, image1, bw)
-        return FlowResult(fw, bw)
+        return FlowResult(*refine_flows(self.refine, image1, image2, fw, bw))

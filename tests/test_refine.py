@@ -12,7 +12,7 @@ from semarflow_core.checkpoint import save_checkpoint
 from semarflow_core.errors import InputError
 from semarflow_core.estimator import FlowEstimator
 from semarflow_core.model import ModelConfig, build_model
-from semarflow_core.refine import REFINERS, refine_flow, variational_refine
+from semarflow_core.refine import REFINERS, refine_flows, variational_refine
 
 
 def _textured_pair(shift: tuple[float, float], h: int = 96, w: int = 160):
@@ -44,14 +44,15 @@ def test_variational_refinement_moves_a_coarse_flow_towards_the_true_one():
     # OpenCV's default weights move a uniform offset slowly (about 12 % here): a no-op
     # or a step the wrong way fails
     assert err_after < 0.95 * err_before, (err_before, err_after)
-    assert refine_flow("none", img1, img2, coarse) is coarse
+    same, no_backward = refine_flows("none", img1, img2, coarse)
+    assert same is coarse and no_backward is None
 
 
 def test_unknown_refiner_is_an_input_error():
     assert REFINERS == ("none", "variational")
     img = np.zeros((8, 8, 3), np.uint8)
     with pytest.raises(InputError, match="refine must be one of none, variational"):
-        refine_flow("bilateral", img, img, np.zeros((8, 8, 2), np.float32))
+        refine_flows("bilateral", img, img, np.zeros((8, 8, 2), np.float32))
 
 
 def test_estimator_refines_forward_and_backward_flow(tmp_path):
