@@ -21,6 +21,13 @@ one generator's data (a clear error otherwise).
     python benchmarks/adapt_domain_shift.py --work runs/adapt_bench --minutes 15,30,60
     python benchmarks/adapt_domain_shift.py --work runs/adapt_bench --report-only
 
+`--oracle` replaces step 3 by what labels would give: the same recipe supervised on
+exact ground truth of the shifted domain itself (pairs rendered through its camera and
+light, `semarflow train` with the synthetic set's `camera` option), no unsupervised term:
+a ceiling for any no-GT adaptation within the same minutes.
+
+    python benchmarks/adapt_domain_shift.py --work runs/adapt_bench --oracle --run-name oracle
+
 Prints a Markdown table and writes WORK/report.json. Nothing else runs meanwhile for
 honest minutes (docs/training.md, "Adapting to your camera").
 """
@@ -78,6 +85,11 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--run-name", default="run",
                    help="run directory under WORK; its report is WORK/report.json for "
                         "'run', WORK/report_<name>.json otherwise (compare recipes)")
+    p.add_argument("--oracle", action="store_true",
+                   help="instead of `semarflow adapt`, the ceiling: supervised-only "
+                        "fine-tuning on ground-truth pairs of this very domain (its "
+                        "generator, camera and light; seeds of their own) for --minutes, "
+                        "scored the same way (validated on the held-out bags)")
     p.add_argument("--rescore-nogt", action="store_true",
                    help="recompute the no-GT scores of every kept checkpoint (cached), e.g. "
                         "for a run logged before a score existed")
@@ -207,6 +219,19 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
     start = start_checkpoint(args)
     if not start.is_file():
         shutil.copyfile(DEFAULT_CHECKPOINT, start)
+    if args.oracle:
+        cmd = oracle_command(args, run, start, prepare_oracle(args, bags))
+    else:
+        cmd = adapt_command(args, run, start, bags)
+    log = args.work / ("adapt.log" if args.run_name == "run" else f"adapt_{args.run_name}.log")
+    print(f"{'oracle' if args.oracle else 'adapting'} for {minutes:g} min (log: {log}) ...",
+          flush=True)
+    _run_for(cmd, run, log, minutes)
+
+
+def adapt_command(args: argparse.Namespace, run: Path, start: Path,
+                  bags: dict[str, list[Path]]) -> list[str]:
+    """`semarflow adapt` on the training bags, validated on the held-out ones."""
     cmd = [sys.executable, "-m", "semarflow_ros.cli", "adapt", *map(str, bags["train"]),
            "--checkpoint", str(start),
            *[a for b in bags["val"] for a in ("--val-bag", str(b))], "--out", str(run),
@@ -217,8 +242,12 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
         cmd += ["--config", str(args.config)]
     for o in args.overrides:
         cmd += ["--set", o]
-    log = args.work / ("adapt.log" if args.run_name == "run" else f"adapt_{args.run_name}.log")
-    print(f"adapting for {minutes:g} min (log: {log}) ...", flush=True)
+    return cmd
+
+
+def _run_for(cmd: list[str], run: Path, log: Path, minutes: float) -> None:
+    """Run the training command for `minutes` of training (from its config.yaml), then stop
+    it cleanly; the kept checkpoints are what gets scored."""
     with open(log, "a") as fh:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
         start = time.monotonic()
@@ -238,6 +267,44 @@ def run_adapt(args: argparse.Namespace, bags: dict[str, list[Path]], minutes: fl
             time.sleep(5)
     if not list((run / "checkpoints").glob("iter_*.pt")):
         raise SystemExit(f"error: adapt produced no checkpoints; see {log}")
+
+
+ORACLE_SEED = 530_000  # the oracle's training pairs: outside every other seed block here
+ORACLE_PAIRS = 600
+
+
+def oracle_command(args: argparse.Namespace, run: Path, start: Path, val_root: Path
+                   ) -> list[str]:
+    """`semarflow train` of the adapt recipe, supervised only, on ground-truth pairs of the
+    benchmark's own domain (generator, camera and light), validated on the held-out bags."""
+    dom = domain_of(args).to_dict()
+    dataset = {"type": "synthetic", "generator": args.generator, "num_pairs": ORACLE_PAIRS,
+               "seed_offset": ORACLE_SEED, "camera": dom,
+               "cache_dir": str((args.work / "oracle_cache").resolve())}
+    cmd = [sys.executable, "-m", "semarflow_ros.cli", "train",
+           str(Path(__file__).resolve().parents[1] / "training/configs/adapt.yaml"),
+           "--out", str(run), "--set", f"model.init={start}",
+           "--set", f"data.stages.0.dataset={json.dumps(dataset)}",
+           "--set", f"data.val.0.root={val_root.resolve()}",
+           "--set", "loss.supervised.weight=1", "--set", "loss.photometric.weight=0",
+           "--set", "ar.enabled=false", "--set", "sem_aug.enabled=false",
+           "--set", "optim.iters=100000", "--set", "run.progress=false",
+           "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
+           "--set", f"run.val_every={args.every}"]
+    for o in args.overrides:
+        cmd += ["--set", o]
+    return cmd
+
+
+def prepare_oracle(args: argparse.Namespace, bags: dict[str, list[Path]]) -> Path:
+    """The held-out bags converted (with their ground truth) for the oracle's validation,
+    exactly as `semarflow adapt` converts them; returns their root."""
+    from bags.to_dataset import ConvertOptions
+    from semarflow_ros.adapt_data import prepare
+
+    data = prepare(bags["train"][:1], args.work / args.run_name, ConvertOptions(),
+                   val_bags=bags["val"], progress=False)
+    return data.val_root
 
 
 # ------------------------------------------------------------------------- scoring

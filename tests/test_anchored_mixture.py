@@ -126,8 +126,31 @@ def test_synthetic_pairs_through_another_camera_render_and_cache_apart(tmp_path)
     assert build_dataset({**spec, "camera": {"focal_scale": 1.0}}, SIZE).domain is None
     with pytest.raises(DatasetError, match="camera takes"):
         build_dataset({**spec, "camera": {"fov": 90}}, SIZE)
+    with pytest.raises(DatasetError, match="colour cast"):
+        build_dataset({**spec, "camera": {"color_cast": [1.0, 0.0, 1.0]}}, SIZE)
     with pytest.raises(DatasetError, match="focal scale"):
         build_dataset({**spec, "camera": {"focal_scale": 9}}, SIZE)
+
+
+def test_synthetic_pairs_in_another_light_render_darker_and_cache_apart(tmp_path):
+    """`camera` also takes the capture domain's light (colour cast, exposure, dusk): the
+    same scene, darker and warmer, the same flow, cached apart from the daylight pairs."""
+    spec = {"type": "synthetic", "num_pairs": 1, "seed_offset": 3, "noise": False,
+            "cache_dir": str(tmp_path)}
+    day = build_dataset({**spec, "camera": {"focal_scale": 0.7}}, SIZE, flow_gt=True)
+    dusk = build_dataset({**spec, "camera": {"focal_scale": 0.7, "color_cast": [1.1, 1.0, 0.8],
+                                             "exposure": 0.75, "dusk": 0.7}},
+                         SIZE, flow_gt=True)
+    a, b = day[0], dusk[0]
+    assert dusk.cache_dir.name.endswith("-cam-0.7-1.65-0-light-1.1-1-0.8-0.75-0.7")
+    assert day.cache_dir.name.endswith("-cam-0.7-1.65-0")
+    assert float(b["img1"].float().mean()) < 0.8 * float(a["img1"].float().mean())
+    def warmth(img):
+        return float(img[0].float().mean() / img[2].float().mean())
+
+    assert warmth(b["img1"]) > 1.2 * warmth(a["img1"])  # the warm cast
+    assert np.array_equal(a["flow"], b["flow"])  # light changes pixels, not motion
+    assert len(list(dusk.cache_dir.glob("*.npz"))) == 1
 
 
 def test_match_appearance_moves_the_anchor_to_the_colours_of_your_frames(tmp_path):

@@ -365,23 +365,29 @@ class SyntheticPairs(Dataset):
         return item
 
 
-CAMERA_KEYS = ("focal_scale", "camera_height", "pitch_deg")
+CAMERA_KEYS = ("focal_scale", "camera_height", "pitch_deg")  # the rig's geometry
+LIGHT_KEYS = ("color_cast", "exposure", "dusk")  # the sensor's colours and the light
 
 
-def _camera_domain(camera: dict[str, float] | None) -> tuple[Any, str]:
-    """The capture domain of a synthetic set's ``camera`` option (the rig's geometry only:
-    `focal_scale` = fx / (0.58 W), `camera_height` in metres, `pitch_deg` nose down; see
-    training.synth.domain) and the cache sub-directory suffix that keeps its pairs apart;
-    (None, "") for the default camera."""
+def _camera_domain(camera: dict[str, Any] | None) -> tuple[Any, str]:
+    """The capture domain of a synthetic set's ``camera`` option and the cache sub-directory
+    suffix that keeps its pairs apart; (None, "") for the default camera.
+
+    The rig's geometry (`focal_scale` = fx / (0.58 W), `camera_height` in metres,
+    `pitch_deg` nose down) and, optionally, its light (`color_cast` R, G, B gains,
+    `exposure`, `dusk` 0..1); see training.synth.domain. Geometry-only cameras keep the
+    suffix they always had (``-cam-F-H-P``), so existing caches stay valid."""
     if not camera:
         return None, ""
     from training.synth import CaptureDomain
 
-    if not isinstance(camera, dict) or set(camera) - set(CAMERA_KEYS):
-        raise DatasetError(f"synthetic dataset: camera takes {', '.join(CAMERA_KEYS)}, "
+    allowed = (*CAMERA_KEYS, *LIGHT_KEYS)
+    if not isinstance(camera, dict) or set(camera) - set(allowed):
+        raise DatasetError(f"synthetic dataset: camera takes {', '.join(allowed)}, "
                            f"got {camera!r}")
     try:
-        dom = CaptureDomain(**{k: float(v) for k, v in camera.items()})
+        dom = CaptureDomain(**{k: (tuple(float(c) for c in v) if k == "color_cast"
+                                   else float(v)) for k, v in camera.items()})
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"synthetic dataset: camera {camera!r}: {exc}") from None
     except InputError as exc:  # a value out of its range
@@ -389,6 +395,10 @@ def _camera_domain(camera: dict[str, float] | None) -> tuple[Any, str]:
     if dom.is_default:
         return None, ""
     tag = "-cam-" + "-".join(f"{getattr(dom, k):g}" for k in CAMERA_KEYS)
+    neutral = CaptureDomain()
+    if any(getattr(dom, k) != getattr(neutral, k) for k in LIGHT_KEYS):
+        cast = "-".join(f"{c:g}" for c in dom.color_cast)
+        tag += f"-light-{cast}-{dom.exposure:g}-{dom.dusk:g}"
     return dom, tag
 
 
