@@ -269,7 +269,7 @@ def _run_for(cmd: list[str], run: Path, log: Path, minutes: float) -> None:
         raise SystemExit(f"error: adapt produced no checkpoints; see {log}")
 
 
-ORACLE_SEED = 530_000  # the oracle's training pairs: outside every other seed block here
+ORACLE_SEED = 300_000  # the oracle's training pairs: outside every other seed block here
 ORACLE_PAIRS = 600
 
 
