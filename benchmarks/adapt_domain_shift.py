@@ -302,6 +302,7 @@ def prepare_oracle(args: argparse.Namespace, bags: dict[str, list[Path]]) -> Pat
     from bags.to_dataset import ConvertOptions
     from semarflow_ros.adapt_data import prepare
 
+    # prepare() converts training bags too; one is enough (the oracle does not train on it)
     data = prepare(bags["train"][:1], args.work / args.run_name, ConvertOptions(),
                    val_bags=bags["val"], progress=False)
     return data.val_root
