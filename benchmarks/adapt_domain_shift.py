@@ -235,14 +235,18 @@ def adapt_command(args: argparse.Namespace, run: Path, start: Path,
     cmd = [sys.executable, "-m", "semarflow_ros.cli", "adapt", *map(str, bags["train"]),
            "--checkpoint", str(start),
            *[a for b in bags["val"] for a in ("--val-bag", str(b))], "--out", str(run),
-           "--max-iters", "100000", "--set", "optim.iters=100000",
-           "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
-           "--set", f"run.val_every={args.every}", "--no-progress"]
+           "--max-iters", "100000", "--no-progress"]
     if args.config is not None:
         cmd += ["--config", str(args.config)]
-    for o in args.overrides:
-        cmd += ["--set", o]
-    return cmd
+    return cmd + _run_sets(args)
+
+
+def _run_sets(args: argparse.Namespace) -> list[str]:
+    """The `--set`s both training commands share: a long target, a kept checkpoint and a
+    validation every --every iterations, then the user's overrides."""
+    sets = ["optim.iters=100000", f"run.ckpt_every={args.every}",
+            f"run.keep_every={args.every}", f"run.val_every={args.every}", *args.overrides]
+    return [a for s in sets for a in ("--set", s)]
 
 
 def _run_for(cmd: list[str], run: Path, log: Path, minutes: float) -> None:
@@ -288,12 +292,8 @@ def oracle_command(args: argparse.Namespace, run: Path, start: Path, val_root: P
            "--set", f"data.val.0.root={val_root.resolve()}",
            "--set", "loss.supervised.weight=1", "--set", "loss.photometric.weight=0",
            "--set", "ar.enabled=false", "--set", "sem_aug.enabled=false",
-           "--set", "optim.iters=100000", "--set", "run.progress=false",
-           "--set", f"run.ckpt_every={args.every}", "--set", f"run.keep_every={args.every}",
-           "--set", f"run.val_every={args.every}"]
-    for o in args.overrides:
-        cmd += ["--set", o]
-    return cmd
+           "--set", "run.progress=false"]
+    return cmd + _run_sets(args)
 
 
 def prepare_oracle(args: argparse.Namespace, bags: dict[str, list[Path]]) -> Path:

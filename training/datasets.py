@@ -386,8 +386,7 @@ def _camera_domain(camera: dict[str, Any] | None) -> tuple[Any, str]:
         raise DatasetError(f"synthetic dataset: camera takes {', '.join(allowed)}, "
                            f"got {camera!r}")
     try:
-        dom = CaptureDomain(**{k: (tuple(float(c) for c in v) if k == "color_cast"
-                                   else float(v)) for k, v in camera.items()})
+        dom = CaptureDomain.from_dict(camera)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"synthetic dataset: camera {camera!r}: {exc}") from None
     except InputError as exc:  # a value out of its range
