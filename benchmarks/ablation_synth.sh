@@ -1,32 +1,68 @@
 #!/usr/bin/env bash
-# Equal-budget ablation of paper Table 3 on synthetic scenes: trains the four
-# training/configs/synth_ablation_*.yaml runs one after another (resuming any that stopped),
-# then scores them on synth-val next to the bundled model.
-# Usage: benchmarks/ablation_synth.sh [RUNS_DIR=runs/ablation] [SYNTH_VAL=runs/synth-val]
+# Equal-budget ablation of paper Table 3 on synthetic scenes: trains the variants'
+# training/configs/<prefix>_<variant>.yaml runs one after another (resuming any that stopped),
+# then scores them on synth-val (and, with --kitti, on a real KITTI folder) with paired
+# differences.
+# Usage: benchmarks/ablation_synth.sh [--prefix synth_ablation] [--variants final,enc,baseline,arflow]
+#          [--size 128x384] [--kitti DIR] [RUNS_DIR=runs/ablation] [SYNTH_VAL=runs/synth-val]
+# The bundled model's recipe at equal budget (docs/results.md):
+#   benchmarks/ablation_synth.sh --prefix synth_recipe_ablation --variants final,baseline \
+#     --size 256x832 --kitti ../shared/data/kitti2012_flow_sample/training runs/recipe_ablation
 set -euo pipefail
+prefix=synth_ablation
+variants_csv=final,enc,baseline,arflow
+size=128x384
+kitti=
+while [[ $# -gt 0 && $1 == --* ]]; do
+  case $1 in
+    --prefix) prefix=$2; shift 2 ;;
+    --variants) variants_csv=$2; shift 2 ;;
+    --size) size=$2; shift 2 ;;
+    --kitti) kitti=$2; shift 2 ;;
+    *) echo "unknown option $1 (see the usage at the top of $0)" >&2; exit 2 ;;
+  esac
+done
 runs=${1:-runs/ablation}
 val=${2:-runs/synth-val}
 py=${PYTHON:-python}
-variants=(final enc baseline arflow)
-if [[ ! -d "$val" ]]; then  # checked first: the scoring comes after hours of training
+IFS=, read -r -a variants <<< "$variants_csv"
+# checked first: the scoring comes after hours of training
+if [[ ! -d "$val" ]]; then
   echo "synth-val not found at $val: render it first (docs/synthetic_scenes.md)" >&2
   exit 2
 fi
+if [[ -n "$kitti" && ! -d "$kitti" ]]; then
+  echo "KITTI folder not found at $kitti" >&2
+  exit 2
+fi
+for v in "${variants[@]}"; do
+  if [[ ! -f "training/configs/${prefix}_$v.yaml" ]]; then
+    echo "no config training/configs/${prefix}_$v.yaml" >&2
+    exit 2
+  fi
+done
 for v in "${variants[@]}"; do
   out="$runs/$v"
   if [[ -f "$out/checkpoints/last.pt" ]]; then
     semarflow train --resume "$out"
   else
-    semarflow train "training/configs/synth_ablation_$v.yaml" --out "$out"
+    semarflow train "training/configs/${prefix}_$v.yaml" --out "$out"
   fi
 done
+has() { [[ ",$variants_csv," == *",$1,"* ]]; }
+row() { echo "$1 @$size fp32"; }
 ckpts=()
 for v in "${variants[@]}"; do ckpts+=(--checkpoint "$v=$runs/$v/checkpoints/last.pt"); done
-# scored at the training size (128 x 384) and in fp32: the ablation compares training
-# recipes, not inference settings
+compares=()
+for v in final enc; do
+  if has "$v" && has baseline; then compares+=(--compare "$(row "$v"):$(row baseline)"); fi
+done
+if has final && has enc; then compares+=(--compare "$(row final):$(row enc)"); fi
+if has baseline && has arflow; then compares+=(--compare "$(row baseline):$(row arflow)"); fi
+# scored in fp32: the ablation compares training recipes, not inference settings
 "$py" benchmarks/accuracy_synth_val.py "$val" --methods model "${ckpts[@]}" \
-  --input-sizes 128x384 --precisions fp32 --per-class --out "$runs/report.json" \
-  --compare "final @128x384 fp32:baseline @128x384 fp32" \
-  --compare "enc @128x384 fp32:baseline @128x384 fp32" \
-  --compare "final @128x384 fp32:enc @128x384 fp32" \
-  --compare "baseline @128x384 fp32:arflow @128x384 fp32"
+  --input-sizes "$size" --precisions fp32 --per-class --out "$runs/report.json" "${compares[@]}"
+if [[ -n "$kitti" ]]; then
+  "$py" benchmarks/accuracy_synth_val.py "$kitti" --kitti --methods model "${ckpts[@]}" \
+    --input-sizes "$size" --precisions fp32 --out "$runs/report_kitti.json" "${compares[@]}"
+fi
