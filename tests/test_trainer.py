@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -132,6 +133,85 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
     assert len(a) == iters
     for it in range(saved_it + 1, iters + 1):
         assert b[it] == pytest.approx(a[it], rel=1e-6, abs=1e-7), (it, a, b)
+
+
+def _logged_iterations(run_dir: Path) -> list[int]:
+    path = run_dir / "metrics.jsonl"
+    return sorted(_losses(run_dir)) if path.exists() else []
+
+
+def test_sigterm_to_the_process_group_saves_the_last_iteration_and_resumes_exactly(tmp_path):
+    """A scheduler's SIGTERM to the whole group (trainer and DataLoader worker) while no
+    periodic checkpoint is near: the trainer finishes the iteration, saves it, says how to
+    resume and exits 143 without a traceback; the resumed run matches an uninterrupted one."""
+    data = make_sequences(tmp_path / "seq")
+    cfg = tiny_config(data, ckpt_every=1000, val_every=1000)
+    cfg["data"]["workers"] = 1
+    cfg["optim"].update(iters=200, batch_size=1)
+    cfg_path = tmp_path / "cfg.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    run = tmp_path / "b"
+    proc = _cli([str(cfg_path), "--out", str(run)], start_new_session=True)
+    deadline = time.time() + 120
+    while len(_logged_iterations(run)) < 2 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.communicate()[1]
+    os.killpg(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "DataLoader worker" not in err, err
+    assert "SIGTERM: stopped after iteration" in err and f"--resume {run}" in err, err
+    stopped_at = torch.load(run / "checkpoints" / "state_rank0.pt", weights_only=True)["iteration"]
+    assert stopped_at == _logged_iterations(run)[-1] and 2 <= stopped_at < 200
+    assert "# SIGTERM: stopped after iteration" in (run / "train.log").read_text()
+
+    until = stopped_at + 2
+    res = _cli(["--resume", str(run), "--max-iters", str(until)])
+    _, err = res.communicate(timeout=120)
+    assert res.returncode == 0, err
+    threads = torch.get_num_threads()
+    try:
+        run_training(load_config(cfg_path), out=tmp_path / "ref", max_iters=until)
+    finally:
+        torch.set_num_threads(threads)
+    a, b = _losses(tmp_path / "ref"), _losses(run)
+    for it in range(1, until + 1):
+        assert b[it] == pytest.approx(a[it], rel=1e-6, abs=1e-7), (it, a, b)
+
+
+def test_a_second_ctrl_c_stops_at_once(tmp_path):
+    """Ctrl-C waits for the iteration to end; pressed again it stops mid-iteration (exit
+    130, one line), keeping only the periodic checkpoints."""
+    data = make_sequences(tmp_path / "seq", n_seq=1, n_frames=2)
+    cfg = tiny_config(data, ckpt_every=1000, val_every=1000)
+    cfg["optim"].update(iters=50, batch_size=1)
+    cfg_path = tmp_path / "cfg.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    code = textwrap.dedent(f"""
+        import sys, time
+        import training.trainer as t
+        step = t.Trainer.step
+        def slow_step(self, batch):  # the third iteration takes minutes
+            if self.iteration == 2:
+                print("slow", file=sys.stderr, flush=True)
+                time.sleep(300)
+            return step(self, batch)
+        t.Trainer.step = slow_step
+        from semarflow_ros.cli import main
+        sys.exit(main(["train", {str(cfg_path)!r}, "--out", {str(tmp_path / "r")!r}]))
+    """)
+    env = dict(os.environ, OMP_NUM_THREADS="1", TQDM_DISABLE="1", PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, env=env, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert proc.stderr.readline().strip() == "slow"
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    assert proc.poll() is None  # the first Ctrl-C waits for the iteration
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err, err
+    assert not (tmp_path / "r" / "checkpoints" / "state_rank0.pt").exists()
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

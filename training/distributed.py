@@ -61,3 +61,14 @@ def cleanup() -> None:
     """Destroy the process group if one was created."""
     if dist.is_available() and dist.is_initialized():
         dist.destroy_process_group()
+
+
+def agreed_signal(signum: int | None, info: DistInfo) -> int | None:
+    """The stop signal any rank received (the largest number if several), the same on
+    every rank, so that all of them save and stop after the same iteration; one process:
+    `signum` itself. A collective: every rank calls it once per iteration."""
+    if not info.enabled:
+        return signum
+    flag = torch.tensor([signum or 0], dtype=torch.int64, device=info.device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+    return int(flag.item()) or None

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import random
+import sys
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -39,6 +40,7 @@ from training import distributed as dist_utils
 from training.augment import ARConfig, ar_transform
 from training.config import save_config, section_kwargs
 from training.datasets import build_dataset
+from training.graceful_stop import StopRequests, ignore_in_worker
 from training.losses import (
     LossWeights,
     PhotometricConfig,
@@ -193,6 +195,7 @@ class Trainer:
                 sampler=CounterSampler(start, self.batch, self.rank, self.world),
                 num_workers=workers, pin_memory=self.device.type == "cuda",
                 persistent_workers=False, prefetch_factor=2 if workers else None,
+                worker_init_fn=ignore_in_worker if workers else None,
                 generator=torch.Generator().manual_seed(0))
             self._loader_iter = iter(loader)
         return next(self._loader_iter)
@@ -352,23 +355,8 @@ class Trainer:
                              f"model {self.mcfg.name}\n")
             if self.iteration == 0 and r["val_at_start"]:  # the starting weights, as step 0
                 self._validate_and_track(0)
-            while self.iteration < self.total_iters:
-                t0 = time.perf_counter()
-                batch = self._next_batch()
-                t_data = time.perf_counter() - t0
-                logs = self.step(batch)
-                logs["time/data"] = t_data
-                logs["time/iteration"] = time.perf_counter() - t0
-                self.iteration += 1
-                it = self.iteration
-                if not all(math.isfinite(v) for v in logs.values()):
-                    raise TrainingError(f"non-finite loss at iteration {it}: {logs}")
-                if self.is_main:
-                    self._log(logs, it, log_fh, bar)
-                if it % int(r["val_every"]) == 0 or it == self.total_iters:
-                    self._validate_and_track(it)
-                if it % int(r["ckpt_every"]) == 0 or it == self.total_iters:
-                    self.save()
+            with StopRequests() as stop:
+                self._train_until_done_or_stopped(stop, log_fh, bar)
         finally:
             if bar:
                 bar.close()
@@ -377,6 +365,57 @@ class Trainer:
             if self.writer:
                 self.writer.flush()
         return self.last_val
+
+    def _train_until_done_or_stopped(self, stop: StopRequests, log_fh, bar) -> None:
+        """The iterations; on SIGINT / SIGTERM (training.graceful_stop) the state of the
+        last finished iteration is saved, then the signal is delivered again."""
+        r = self.cfg["run"]
+        saved_at = self.iteration
+        while self.iteration < self.total_iters:
+            if self._stopped(stop, saved_at, log_fh):
+                return
+            t0 = time.perf_counter()
+            batch = self._next_batch()
+            t_data = time.perf_counter() - t0
+            logs = self.step(batch)
+            logs["time/data"] = t_data
+            logs["time/iteration"] = time.perf_counter() - t0
+            self.iteration += 1
+            it = self.iteration
+            if not all(math.isfinite(v) for v in logs.values()):
+                raise TrainingError(f"non-finite loss at iteration {it}: {logs}")
+            if self.is_main:
+                self._log(logs, it, log_fh, bar)
+            if it % int(r["val_every"]) == 0 or it == self.total_iters:
+                self._validate_and_track(it)
+            if it % int(r["ckpt_every"]) == 0 or it == self.total_iters:
+                self.save()
+                saved_at = it
+        self._stopped(stop, saved_at, log_fh)  # a signal during the last iteration
+
+    def _stopped(self, stop: StopRequests, saved_at: int, log_fh) -> bool:
+        """True if a rank was asked to stop: then the state is saved (unless it just was)
+        and the signal delivered again, which normally ends the process right here."""
+        signum = dist_utils.agreed_signal(stop.requested(), self.dist)
+        if signum is None:
+            return False
+        if self.iteration != saved_at:
+            self.save()
+        self._note_stop(signum, log_fh)
+        stop.reraise(signum)
+        return True  # a handler that returned: training ends here all the same
+
+    def _note_stop(self, signum: int, log_fh) -> None:
+        """Say where a stopped run stands and how to continue it (log and stderr)."""
+        if not self.is_main:
+            return
+        line = (f"{StopRequests.name(signum)}: stopped after iteration {self.iteration} of "
+                f"{self.total_iters}, state saved; continue with `semarflow train --resume "
+                f"{self.run_dir}`")
+        if log_fh:
+            log_fh.write(f"# {line}\n")
+            log_fh.flush()
+        print(line, file=sys.stderr, flush=True)
 
     def _log(self, logs: dict[str, float], it: int, log_fh, bar) -> None:
         r = self.cfg["run"]
