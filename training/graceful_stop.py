@@ -69,6 +69,7 @@ class StopRequests:
 
     @staticmethod
     def name(signum: int) -> str:
+        """'SIGTERM', 'SIGINT': for the line that says why the run stopped."""
         return signal.Signals(signum).name
 
 
