@@ -9,6 +9,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 import torch
 import yaml
@@ -141,9 +142,10 @@ def _logged_iterations(run_dir: Path) -> list[int]:
 
 
 def test_sigterm_to_the_process_group_saves_the_last_iteration_and_resumes_exactly(tmp_path):
-    """A scheduler's SIGTERM to the whole group (trainer and DataLoader worker) while no
-    periodic checkpoint is near: the trainer finishes the iteration, saves it, says how to
-    resume and exits 143 without a traceback; the resumed run matches an uninterrupted one."""
+    """`pkill -f` first (SIGTERM to the DataLoader worker alone: it keeps serving), then a
+    scheduler's SIGTERM to the whole group while no periodic checkpoint is near: the
+    trainer finishes the iteration, saves it, says how to resume and exits 143 without a
+    traceback; the resumed run matches an uninterrupted one."""
     data = make_sequences(tmp_path / "seq")
     cfg = tiny_config(data, ckpt_every=1000, val_every=1000)
     cfg["data"]["workers"] = 1
@@ -156,6 +158,13 @@ def test_sigterm_to_the_process_group_saves_the_last_iteration_and_resumes_exact
     while len(_logged_iterations(run)) < 2 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.02)
     assert proc.poll() is None, proc.communicate()[1]
+    (worker,) = psutil.Process(proc.pid).children()
+    worker.send_signal(signal.SIGTERM)
+    seen = len(_logged_iterations(run))
+    while len(_logged_iterations(run)) < seen + 2 and time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()[1]  # a dead worker ends the run
+        time.sleep(0.02)
+    assert worker.is_running()
     os.killpg(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err

@@ -60,17 +60,11 @@ class StopRequests:
         """The signal received since entering (None if none)."""
         return self.signum
 
-    def reraise(self, signum: int | None = None) -> None:
-        """Restore the earlier handlers and deliver `signum` (default: the one received)."""
-        signum = signum or self.signum
+    def reraise(self, signum: int) -> None:
+        """Restore the earlier handlers and deliver `signum` (under torchrun: the signal
+        the ranks agreed on, which this rank may not have received itself)."""
         self._restore()
-        if signum is not None:
-            signal.raise_signal(signum)
-
-    @staticmethod
-    def name(signum: int) -> str:
-        """'SIGTERM', 'SIGINT': for the line that says why the run stopped."""
-        return signal.Signals(signum).name
+        signal.raise_signal(signum)
 
 
 def ignore_in_worker(worker_id: int) -> None:

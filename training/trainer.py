@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import random
+import signal
 import sys
 import time
 from contextlib import nullcontext
@@ -409,7 +410,7 @@ class Trainer:
         """Say where a stopped run stands and how to continue it (log and stderr)."""
         if not self.is_main:
             return
-        line = (f"{StopRequests.name(signum)}: stopped after iteration {self.iteration} of "
+        line = (f"{signal.Signals(signum).name}: stopped after iteration {self.iteration} of "
                 f"{self.total_iters}, state saved; continue with `semarflow train --resume "
                 f"{self.run_dir}`")
         if log_fh:
