@@ -311,7 +311,7 @@ def main() -> int:
                         help="inference engine of the model rows (torch = the reference; "
                              "auto = the node's default path; openvino, onnxruntime)")
     parser.add_argument("--refine", default="none",
-                        help="refinement of the model rows: comma list of none, variational "
+                        help="refinement of the model rows: comma list of none, variational, dis "
                              "(semarflow_core.refine; a row per choice)")
     parser.add_argument("--input-sizes", default="",
                         help="network sizes to evaluate, e.g. 256x832,128x384 (default: the "

@@ -95,8 +95,9 @@ class FlowEstimator:
     was chosen. The graph engines export the model once per (checkpoint, size) into the
     cache (`semarflow_core.engines.cache`). threads: CPU threads of the engine (default:
     torch's intra-op thread count; for the torch engine it sets that process-wide count).
-    refine: none | variational (`semarflow_core.refine`: OpenCV's variational refinement of
-    the flow at the input resolution, about 0.1 s per 256 x 832 pair on one thread).
+    refine: none | variational | dis (`semarflow_core.refine`: OpenCV's variational
+    refinement, or DIS seeded with the network's flow and bounded, at the input resolution;
+    0.1-0.25 s per pair on one thread).
     """
 
     def __init__(self, checkpoint: str | Path | Checkpoint | None = None, device: str = "auto",
@@ -246,4 +247,5 @@ class FlowEstimator:
             fw, bw = run(imgs, labs, backward)
             fw = self._to_input_pixels(fw, shape)
             bw = self._to_input_pixels(bw, shape) if backward else None
-        return FlowResult(*refine_flows(self.refine, image1, image2, fw, bw))
+        scale = max(shape[0] / self.input_size[0], shape[1] / self.input_size[1])
+        return FlowResult(*refine_flows(self.refine, image1, image2, fw, bw, scale))

@@ -49,9 +49,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "or onnxruntime (CPU fp32); graph engines export once and cache",
               choices=ENGINES, read_only=True),
     ParamSpec("refine", "none",
-              "Flow refinement at the image resolution: none, or variational (OpenCV's "
-              "variational refinement: more precise flow, about 0.1 s more per 256 x 832 pair "
-              "on one CPU thread)", choices=REFINERS, read_only=True),
+              "Flow refinement at the image resolution: none; variational (OpenCV's "
+              "variational refinement); dis (OpenCV DIS started from the network's flow, "
+              "corrections bounded, then variational: the most precise flow, 0.1-0.25 s "
+              "more per pair on one CPU thread)", choices=REFINERS, read_only=True),
     ParamSpec("input_height", 0,
               "Network input height in px (multiple of 64); 0 = the model's recommended size",
               lo=0, hi=2048, step=64, read_only=True),

@@ -1,5 +1,6 @@
-"""Variational refinement of a flow at the image resolution (semarflow_core.refine) and the
-`refine` option of FlowEstimator, the commands and the node parameter table."""
+"""Refinement of a flow at the image resolution (semarflow_core.refine: variational, and DIS
+seeded with the flow and bounded) and the `refine` option of FlowEstimator, the commands
+and the node parameter table."""
 
 from __future__ import annotations
 
@@ -12,7 +13,14 @@ from semarflow_core.checkpoint import save_checkpoint
 from semarflow_core.errors import InputError
 from semarflow_core.estimator import FlowEstimator
 from semarflow_core.model import ModelConfig, build_model
-from semarflow_core.refine import REFINERS, refine_flows, variational_refine
+from semarflow_core.refine import (
+    DIS_BOUND_NETWORK_PX,
+    REFINERS,
+    bound_correction,
+    dis_refine,
+    refine_flows,
+    variational_refine,
+)
 
 
 def _textured_pair(shift: tuple[float, float], h: int = 96, w: int = 160):
@@ -49,9 +57,9 @@ def test_variational_refinement_moves_a_coarse_flow_towards_the_true_one():
 
 
 def test_unknown_refiner_is_an_input_error():
-    assert REFINERS == ("none", "variational")
+    assert REFINERS == ("none", "variational", "dis")
     img = np.zeros((8, 8, 3), np.uint8)
-    with pytest.raises(InputError, match="refine must be one of none, variational"):
+    with pytest.raises(InputError, match="refine must be one of none, variational, dis"):
         refine_flows("bilateral", img, img, np.zeros((8, 8, 2), np.float32))
 
 
@@ -76,3 +84,54 @@ def test_estimator_refines_forward_and_backward_flow(tmp_path):
             < np.abs(a.forward[inner][..., 0] - 2.0).mean())
     with pytest.raises(InputError, match="refine must be one of"):
         FlowEstimator(path, device="cpu", input_size=(64, 128), refine="median")
+
+
+def test_bound_correction_shortens_only_the_changes_beyond_the_bound():
+    start = np.zeros((1, 3, 2), np.float32)
+    corrected = np.float32([[[3.0, 4.0], [0.6, -0.8], [0.0, 0.0]]])  # lengths 5, 1, 0
+    out = bound_correction(start + 1.0, corrected + 1.0, 2.0)
+    np.testing.assert_allclose(out - 1.0, [[[1.2, 1.6], [0.6, -0.8], [0.0, 0.0]]], atol=1e-6)
+
+
+def test_dis_refinement_fixes_small_errors_and_keeps_its_bound():
+    shift = (6.0, -2.0)
+    img1, img2 = _textured_pair(shift, h=120, w=200)
+    inner = (slice(16, -16), slice(16, -16))
+    near = np.zeros((*img1.shape[:2], 2), np.float32)
+    near[..., 0], near[..., 1] = 5.0, -1.2  # 1.3 px off: within a 2 px bound
+    before = near.copy()
+    fixed = dis_refine(img1, img2, near, bound_px=2.0)
+    assert np.array_equal(near, before) and fixed.dtype == np.float32
+    err = np.linalg.norm(fixed[inner] - shift, axis=-1).mean()
+    assert err < 0.25, err  # DIS finds the sub-pixel shift; the variational pass alone
+    assert np.linalg.norm(variational_refine(img1, img2, near)[inner] - shift,
+                          axis=-1).mean() > 4 * err  # moves it by a fraction
+    # from 6.3 px off, DIS alone would get there; bounded to 1 px it may not go further
+    # than 1 px (plus the slow variational step)
+    zero = np.zeros_like(near)
+    free = dis_refine(img1, img2, zero, bound_px=100.0)
+    assert np.linalg.norm(free[inner] - shift, axis=-1).mean() < 0.5
+    held = dis_refine(img1, img2, zero, bound_px=1.0)
+    moved = np.linalg.norm(held[inner], axis=-1)
+    assert moved.max() < 1.5 and moved.mean() > 0.9, (moved.max(), moved.mean())
+
+
+def test_estimator_dis_refinement_bounds_in_network_pixels(tmp_path):
+    torch.manual_seed(0)
+    path = tmp_path / "m.pt"
+    cfg = ModelConfig.final()
+    save_checkpoint(path, cfg, build_model(cfg).state_dict(), {})
+    img1, img2 = _textured_pair((2.0, 0.0), h=70, w=140)
+    labels = np.zeros(img1.shape[:2], np.uint8)
+    plain = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch")
+    refined = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch",
+                            refine="dis")
+    assert "dis refinement" in refined.describe()
+    a = plain.estimate(img1, img2, labels, labels, backward=True)
+    b = refined.estimate(img1, img2, labels, labels, backward=True)
+    bound = DIS_BOUND_NETWORK_PX * max(70 / 64, 140 / 128)  # image px per network px
+    np.testing.assert_allclose(b.forward, dis_refine(img1, img2, a.forward, bound), atol=1e-4)
+    np.testing.assert_allclose(b.backward, dis_refine(img2, img1, a.backward, bound),
+                               atol=1e-4)
+    assert not np.allclose(b.forward, dis_refine(img1, img2, a.forward, DIS_BOUND_NETWORK_PX),
+                           atol=1e-3)  # the bound is scaled, not the network's 2 px as such

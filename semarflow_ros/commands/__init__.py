@@ -107,9 +107,11 @@ def add_model_arguments(parser: argparse.ArgumentParser, *, size_flag: str | Non
                         help="auto (default): openvino on the CPU, torch on CUDA; the graph "
                              "engines export the model once and cache it")
     parser.add_argument("--refine", default="none", choices=REFINERS,
-                        help="none (default) or variational: OpenCV's variational refinement "
-                             "of the flow at the image resolution (more precise, about 0.1 s "
-                             "per 256 x 832 pair on one CPU thread)")
+                        help="none (default); variational: OpenCV's variational refinement "
+                             "of the flow at the image resolution; dis: OpenCV DIS started "
+                             "from the network's flow, each correction bounded, then the "
+                             "variational pass (the most precise; 0.1-0.25 s more per pair "
+                             "on one CPU thread)")
     if size_flag is not None:
         parser.add_argument(size_flag, type=network_size_arg, default=size_default,
                             metavar="HxW",
