@@ -51,15 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     for pid in layout.pair_ids()[: args.limit]:
         img1 = _read_rgb(layout.image_path(pid, 10))
         img2 = _read_rgb(layout.image_path(pid, 11))
-        labels = [_read_labels_or_blank(layout, pid, f, img1.shape[:2]) for f in (10, 11)]
-        flow = est.estimate(img1, img2, *labels).forward if est.uses_semantics \
-            else est.estimate(img1, img2).forward
+        labels = ([_read_labels_or_blank(layout, pid, f, img1.shape[:2]) for f in (10, 11)]
+                  if est.uses_semantics else [])
+        flow = est.estimate(img1, img2, *labels).forward
         scale = max(img1.shape[0] / est.input_size[0], img1.shape[1] / est.input_size[1])
         pairs.append((img1, img2, flow, scale))
     refiners = [r for r in REFINERS if r != "none"]
     report: dict = {"benchmark": str(args.bench), "pairs": len(pairs),
                     "frame_size": list(pairs[0][0].shape[:2]),
-                    "network": f"{est.describe()}",
+                    "network": est.describe(),
                     "machine": platform.processor() or platform.machine(), "ms_per_pair": {}}
     for threads in (int(t) for t in args.threads.split(",")):
         cv2.setNumThreads(threads)

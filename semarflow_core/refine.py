@@ -59,8 +59,9 @@ class _Refiner:
 
     def __init__(self, name: str, bound_px: float) -> None:
         self.variational = cv2.VariationalRefinement_create()
-        self.dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM) \
-            if name == "dis" else None
+        self.dis = None
+        if name == "dis":
+            self.dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
         self.bound_px = bound_px
 
     def __call__(self, grey1: np.ndarray, grey2: np.ndarray, flow: np.ndarray) -> np.ndarray:
