@@ -63,7 +63,9 @@ def test_unknown_refiner_is_an_input_error():
         refine_flows("bilateral", img, img, np.zeros((8, 8, 2), np.float32))
 
 
-def test_estimator_refines_forward_and_backward_flow(tmp_path):
+def _plain_and_refined(tmp_path, refine: str):
+    """(img1, img2, unrefined result, refined result) of a random network at 64 x 128 on a
+    70 x 140 textured pair moved by 2 px; forward and backward flow."""
     torch.manual_seed(0)
     path = tmp_path / "m.pt"
     cfg = ModelConfig.final()
@@ -72,10 +74,14 @@ def test_estimator_refines_forward_and_backward_flow(tmp_path):
     labels = np.zeros(img1.shape[:2], np.uint8)
     plain = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch")
     refined = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch",
-                            refine="variational")
-    assert refined.refine == "variational" and "variational refinement" in refined.describe()
-    a = plain.estimate(img1, img2, labels, labels, backward=True)
-    b = refined.estimate(img1, img2, labels, labels, backward=True)
+                            refine=refine)
+    assert refined.refine == refine and f"{refine} refinement" in refined.describe()
+    return (img1, img2, plain.estimate(img1, img2, labels, labels, backward=True),
+            refined.estimate(img1, img2, labels, labels, backward=True))
+
+
+def test_estimator_refines_forward_and_backward_flow(tmp_path):
+    img1, img2, a, b = _plain_and_refined(tmp_path, "variational")
     np.testing.assert_allclose(b.forward, variational_refine(img1, img2, a.forward), atol=1e-5)
     np.testing.assert_allclose(b.backward, variational_refine(img2, img1, a.backward), atol=1e-5)
     # an untrained network is far off; the refinement pulls it towards the true 2 px
@@ -83,7 +89,7 @@ def test_estimator_refines_forward_and_backward_flow(tmp_path):
     assert (np.abs(b.forward[inner][..., 0] - 2.0).mean()
             < np.abs(a.forward[inner][..., 0] - 2.0).mean())
     with pytest.raises(InputError, match="refine must be one of"):
-        FlowEstimator(path, device="cpu", input_size=(64, 128), refine="median")
+        FlowEstimator(None, device="cpu", input_size=(64, 128), refine="median")
 
 
 def test_bound_correction_shortens_only_the_changes_beyond_the_bound():
@@ -117,18 +123,7 @@ def test_dis_refinement_fixes_small_errors_and_keeps_its_bound():
 
 
 def test_estimator_dis_refinement_bounds_in_network_pixels(tmp_path):
-    torch.manual_seed(0)
-    path = tmp_path / "m.pt"
-    cfg = ModelConfig.final()
-    save_checkpoint(path, cfg, build_model(cfg).state_dict(), {})
-    img1, img2 = _textured_pair((2.0, 0.0), h=70, w=140)
-    labels = np.zeros(img1.shape[:2], np.uint8)
-    plain = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch")
-    refined = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="torch",
-                            refine="dis")
-    assert "dis refinement" in refined.describe()
-    a = plain.estimate(img1, img2, labels, labels, backward=True)
-    b = refined.estimate(img1, img2, labels, labels, backward=True)
+    img1, img2, a, b = _plain_and_refined(tmp_path, "dis")
     bound = DIS_BOUND_NETWORK_PX * max(70 / 64, 140 / 128)  # image px per network px
     np.testing.assert_allclose(b.forward, dis_refine(img1, img2, a.forward, bound), atol=1e-4)
     np.testing.assert_allclose(b.backward, dis_refine(img2, img1, a.backward, bound),
