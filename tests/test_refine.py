@@ -23,6 +23,10 @@ from semarflow_core.refine import (
 )
 
 
+def _grey(img: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+
+
 def _textured_pair(shift: tuple[float, float], h: int = 96, w: int = 160):
     """Smooth random texture and the same texture moved by `shift` (x, y) px."""
     rng = np.random.default_rng(0)
@@ -130,3 +134,23 @@ def test_estimator_dis_refinement_bounds_in_network_pixels(tmp_path):
                                atol=1e-4)
     assert not np.allclose(b.forward, dis_refine(img1, img2, a.forward, DIS_BOUND_NETWORK_PX),
                            atol=1e-3)  # the bound is scaled, not the network's 2 px as such
+
+
+def test_dis_refinement_starts_from_the_given_flow():
+    # a 30 px motion of a fine texture is beyond DIS's own coarse-to-fine search here (it
+    # finds about 2 px from zero flow); from a start 1 px off it finds it, so a refiner
+    # that dropped the network's flow would fail this
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.random((160, 320)).astype(np.float32), (0, 0), 2.0)
+    tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    img1 = np.repeat(tex[..., None], 3, axis=2)
+    img2 = np.roll(img1, 30, axis=1)  # frame2(x + 30) = frame1(x)
+    inner = (slice(20, -20), slice(60, -60))
+    start = np.zeros((160, 320, 2), np.float32)
+    start[..., 0] = 29.0
+    out = dis_refine(img1, img2, start, bound_px=2.0)
+    assert np.abs(out[inner][..., 0] - 30.0).mean() < 0.25
+    assert np.abs(out[inner][..., 1]).mean() < 0.25
+    own = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(
+        _grey(img1), _grey(img2), None)
+    assert np.abs(own[inner][..., 0] - 30.0).mean() > 5  # the start is what finds it
