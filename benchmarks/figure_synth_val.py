@@ -17,6 +17,7 @@ import numpy as np
 from semarflow_core import flow_io, metrics
 from semarflow_core.boundaries import motion_boundaries
 from semarflow_core.dataset_layout import FlowBenchmarkLayout
+from semarflow_core.errors import DatasetError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.flow_viz import error_image, flow_to_color
 from semarflow_core.labels import colorize
@@ -30,15 +31,24 @@ def main() -> int:
     parser.add_argument("--pairs", default="0,3,7", help="comma-separated pair indices")
     parser.add_argument("--checkpoint", help="model checkpoint (default: the bundled model)")
     args = parser.parse_args()
+    try:
+        picks = [int(i) for i in args.pairs.split(",")]
+    except ValueError:
+        parser.error(f"--pairs: comma-separated integers, got {args.pairs!r}")
+    try:
+        ids = FlowBenchmarkLayout(args.bench).pair_ids()
+    except DatasetError as exc:
+        parser.error(str(exc))
+    if not ids or not all(0 <= i < len(ids) for i in picks):
+        parser.error(f"--pairs {args.pairs}: {args.bench} has {len(ids)} pairs")
 
     from semarflow_core.estimator import FlowEstimator
 
     est = FlowEstimator(checkpoint=args.checkpoint, device="cpu")
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     layout = FlowBenchmarkLayout(args.bench)
-    ids = layout.pair_ids()
     rows = []
-    for idx in (int(i) for i in args.pairs.split(",")):
+    for idx in picks:
         pid = ids[idx]
         img1 = cv2.imread(str(layout.image_path(pid, 10)))[..., ::-1].copy()
         img2 = cv2.imread(str(layout.image_path(pid, 11)))[..., ::-1].copy()
