@@ -1,0 +1,166 @@
+name: synth_recipe_ablation_baseline
+seed: 0
+model:
+  variant: baseline
+  sem_enc_layers: null
+  learned_upsampler: null
+  init: null
+data:
+  size:
+  - 256
+  - 832
+  hflip: true
+  swap: true
+  workers: 1
+  stages:
+  - start: 0
+    dataset:
+      type: synthetic
+      num_pairs: 2000
+      seed_offset: 0
+      noise: true
+      generator: 3
+      cache_dir: runs/synth_cache
+  val:
+  - name: synth_val
+    type: synthetic
+    num_pairs: 16
+    seed_offset: 1000000
+    noise: false
+    cache_dir: runs/synth_cache
+  crop:
+  - 128
+  - 384
+  scale:
+  - 0.8
+  - 1.25
+  blank_semantics: 0.1
+  photometric:
+    enabled: true
+    gain: 1.4
+    frame_gain: 1.08
+    gamma: 1.25
+    colour: 0.08
+    vignette: 0.35
+    noise: 4.0
+    blur_p: 0.25
+    jpeg_p: 0.3
+    gray_p: 0.15
+optim:
+  iters: 2000
+  batch_size: 2
+  betas:
+  - 0.9
+  - 0.999
+  weight_decay: 1.0e-06
+  grad_clip: 10.0
+  ema_decay: 0.995
+  lr:
+  - start: 0
+    type: onecycle
+    max_lr: 0.0002
+    pct_start: 0.05
+loss:
+  stage1: 100
+  level_weights:
+  - 1
+  - 1
+  - 1
+  - 1
+  - 0
+  weights_before:
+    l1: 0.0
+    ssim: 0.0
+    census: 1.0
+  weights_after:
+    l1: 0.0
+    ssim: 0.0
+    census: 1.0
+  occlusion_before: range
+  occlusion_after: fb
+  smooth_weight: 0.0
+  smooth_alpha: 10.0
+  with_backward: true
+  photometric:
+    weight: 1.0
+    start: 0
+    stop: null
+  supervised:
+    weight: 1.0
+    start: 0
+    stop: null
+    norm: robust
+    level_weights:
+    - 0.005
+    - 0.01
+    - 0.02
+    - 0.08
+    - 0.32
+  distill:
+    weight: 0.0
+    start: 0
+    stop: null
+    region: occluded
+ar:
+  enabled: true
+  start: 100
+  weight: 0.02
+  brightness: 0.5
+  contrast: 0.0
+  saturation: 0.0
+  blur_prob: 0.5
+  blur_sigma:
+  - 0.1
+  - 1.5
+  noise_std: 0.02
+  zoom:
+  - 1.0
+  - 1.4
+  zoom_between:
+  - 0.99
+  - 1.01
+  rotate: 0.01
+  rotate_between: 0.01
+  translate: 0.04
+  translate_between: 0.005
+  hflip: true
+sem_aug:
+  enabled: false
+  start: 100
+  weight: 0.02
+  vehicles: true
+  poles: true
+  sky: true
+  cache_size: 16
+  scale_range:
+  - 0.8
+  - 1.5
+  reverse_prob: 0.5
+  loss_on_new_occ_only: false
+  vehicle_width:
+  - 50
+  - 300
+  vehicle_height:
+  - 50
+  - 150
+  vehicle_fill: 0.6
+  pole_window: 200
+  pole_fraction: 0.1
+  reference_size:
+  - 256
+  - 832
+run:
+  device: auto
+  amp: auto
+  threads: 1
+  ckpt_every: 50
+  keep_every: 0
+  val_every: 500
+  val_max_pairs: 0
+  val_at_start: false
+  best_metric: EPE_all
+  log_every: 10
+  image_every: 0
+  tensorboard: true
+  progress: true
+  deterministic: false
