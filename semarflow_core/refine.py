@@ -65,7 +65,9 @@ class _Refiner:
         self.bound_px = bound_px
 
     def __call__(self, grey1: np.ndarray, grey2: np.ndarray, flow: np.ndarray) -> np.ndarray:
-        if self.dis is not None:  # a flow given to DIS's calc is its initial flow
+        # a flow given to DIS's calc is its initial flow; DIS refuses frames whose width
+        # and height are both under 12 px, which keep the variational pass only
+        if self.dis is not None and max(grey1.shape) >= 12:
             flow = bound_correction(flow, self.dis.calc(grey1, grey2, _own_copy(flow)),
                                     self.bound_px)
         return self.variational.calc(grey1, grey2, _own_copy(flow))

@@ -154,3 +154,11 @@ def test_dis_refinement_starts_from_the_given_flow():
     own = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(
         _grey(img1), _grey(img2), None)
     assert np.abs(own[inner][..., 0] - 30.0).mean() > 5  # the start is what finds it
+
+
+def test_dis_refinement_of_frames_too_small_for_dis_is_the_variational_pass():
+    rng = np.random.default_rng(0)
+    img1 = rng.integers(0, 256, (8, 10, 3), dtype=np.uint8)
+    img2 = np.roll(img1, 1, axis=1)
+    flow = rng.normal(size=(8, 10, 2)).astype(np.float32)
+    np.testing.assert_allclose(dis_refine(img1, img2, flow), variational_refine(img1, img2, flow))
