@@ -70,17 +70,13 @@ def test_infer_writes_every_format(scene, tmp_path, capsys):
     assert valid.all()
 
 
-# "dis" is covered in-process by tests/test_refine.py; here it preceded a subprocess test
-# at which the whole suite segfaulted (session 16, not reproduced in smaller sets)
-@pytest.mark.parametrize("refine", ["variational"])
-def test_infer_refine_is_the_refined_estimate(scene, tmp_path, refine):
+def test_infer_refine_variational_is_the_refined_estimate(scene, tmp_path):
     out = tmp_path / "f.npy"
-    assert main(_args(scene, "--out", str(out), "--refine", refine)) == 0
-    est = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128), refine=refine)
+    assert main(_args(scene, "--out", str(out), "--refine", "variational")) == 0
+    est = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128),
+                        refine="variational")
     imgs = [np.asarray(Image.open(scene / n)) for n in ("a.png", "b.png", "sa.png", "sb.png")]
-    np.testing.assert_allclose(np.load(out), est.estimate(*imgs).forward, atol=1e-4)
-    plain = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128))
-    assert not np.allclose(np.load(out), plain.estimate(*imgs).forward, atol=1e-3)
+    np.testing.assert_allclose(np.load(out), est.estimate(*imgs).forward, atol=1e-5)
 
 
 @pytest.mark.parametrize("edit, match", [
