@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from accuracy_synth_val import _read_labels_or_blank, _read_rgb, open_benchmark
 
 from semarflow_core.fileutil import atomic_write
-from semarflow_core.refine import REFINERS, refine_flows
+from semarflow_core.refine import REFINERS, network_scale, refine_flows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         labels = ([_read_labels_or_blank(layout, pid, f, img1.shape[:2]) for f in (10, 11)]
                   if est.uses_semantics else [])
         flow = est.estimate(img1, img2, *labels).forward
-        scale = max(img1.shape[0] / est.input_size[0], img1.shape[1] / est.input_size[1])
+        scale = network_scale(img1.shape, est.input_size)
         pairs.append((img1, img2, flow, scale))
     refiners = [r for r in REFINERS if r != "none"]
     report: dict = {"benchmark": str(args.bench), "pairs": len(pairs),

@@ -36,7 +36,8 @@ def main() -> int:
     except ValueError:
         parser.error(f"--pairs: comma-separated integers, got {args.pairs!r}")
     try:
-        ids = FlowBenchmarkLayout(args.bench).pair_ids()
+        layout = FlowBenchmarkLayout(args.bench)
+        ids = layout.pair_ids()
     except DatasetError as exc:
         parser.error(str(exc))
     if not ids or not all(0 <= i < len(ids) for i in picks):
@@ -46,7 +47,6 @@ def main() -> int:
 
     est = FlowEstimator(checkpoint=args.checkpoint, device="cpu")
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    layout = FlowBenchmarkLayout(args.bench)
     rows = []
     for idx in picks:
         pid = ids[idx]

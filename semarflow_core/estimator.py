@@ -32,7 +32,7 @@ from semarflow_core.errors import CheckpointError, InputError
 from semarflow_core.flow_resize import resize_flow
 from semarflow_core.labels import LABEL_FORMATS
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
-from semarflow_core.refine import check_refine, refine_flows
+from semarflow_core.refine import check_refine, network_scale, refine_flows
 
 __all__ = ["DEFAULT_CHECKPOINT", "DEVICES", "ENGINES", "LABEL_FORMATS", "PRECISIONS",
            "FlowEstimator", "FlowResult", "prepare_for_inference"]
@@ -247,5 +247,5 @@ class FlowEstimator:
             fw, bw = run(imgs, labs, backward)
             fw = self._to_input_pixels(fw, shape)
             bw = self._to_input_pixels(bw, shape) if backward else None
-        scale = max(shape[0] / self.input_size[0], shape[1] / self.input_size[1])
+        scale = network_scale(shape, self.input_size)
         return FlowResult(*refine_flows(self.refine, image1, image2, fw, bw, scale))

@@ -30,6 +30,12 @@ REFINERS = ("none", "variational", "dis")
 DIS_BOUND_NETWORK_PX = 2.0
 
 
+def network_scale(image_shape: tuple[int, ...], input_size: tuple[int, int]) -> float:
+    """Image pixels per network input pixel (the larger of the two axes), which sets the
+    "dis" bound in image pixels."""
+    return max(image_shape[0] / input_size[0], image_shape[1] / input_size[1])
+
+
 def check_refine(name: str) -> str:
     """`name` if it is one of REFINERS, else an InputError naming them."""
     if name not in REFINERS:
