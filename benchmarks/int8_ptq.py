@@ -41,11 +41,10 @@ def main(argv=None) -> int:
     except ImportError:
         print("error: this benchmark needs nncf (pip install nncf)", file=sys.stderr)
         return 2
-    import openvino as ov
     import torch
 
     from semarflow_core.checkpoint import load_checkpoint
-    from semarflow_core.engines.openvino_engine import build_ir
+    from semarflow_core.engines.openvino_engine import build_ir, shared_core
     from semarflow_core.estimator import DEFAULT_CHECKPOINT, FlowEstimator
     from training.synth.api import SYNTH_VAL, check_training_seeds, render_pair
 
@@ -54,7 +53,7 @@ def main(argv=None) -> int:
     seeds = range(args.calib_seed, args.calib_seed + args.calib)
     check_training_seeds(seeds)
     ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
-    core = ov.Core()
+    core = shared_core()  # one Core per process (semarflow_core/engines/openvino_engine.py)
 
     def feeds(p):
         return {"image1": p["image1"][None], "image2": p["image2"][None],

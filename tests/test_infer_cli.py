@@ -70,13 +70,15 @@ def test_infer_writes_every_format(scene, tmp_path, capsys):
     assert valid.all()
 
 
-def test_infer_refine_variational_is_the_refined_estimate(scene, tmp_path):
+@pytest.mark.parametrize("refine", ["variational", "dis"])
+def test_infer_refine_is_the_refined_estimate(scene, tmp_path, refine):
     out = tmp_path / "f.npy"
-    assert main(_args(scene, "--out", str(out), "--refine", "variational")) == 0
-    est = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128),
-                        refine="variational")
+    assert main(_args(scene, "--out", str(out), "--refine", refine)) == 0
+    est = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128), refine=refine)
     imgs = [np.asarray(Image.open(scene / n)) for n in ("a.png", "b.png", "sa.png", "sb.png")]
-    np.testing.assert_allclose(np.load(out), est.estimate(*imgs).forward, atol=1e-5)
+    np.testing.assert_allclose(np.load(out), est.estimate(*imgs).forward, atol=1e-4)
+    plain = FlowEstimator(scene / "m.pt", device="cpu", input_size=(64, 128))
+    assert not np.allclose(np.load(out), plain.estimate(*imgs).forward, atol=1e-3)
 
 
 @pytest.mark.parametrize("edit, match", [

@@ -182,3 +182,37 @@ def test_cache_keeps_only_the_most_recently_used_models(tmp_path):
     cache.prune(tmp_path, "semarflow-*.xml", keep=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "semarflow-m0.bin", "semarflow-m0.xml", "semarflow-m2.bin", "semarflow-m2.xml"]
+
+
+SIGNAL_AFTER_ENGINES = """
+import gc, os, signal, sys
+from semarflow_core.estimator import FlowEstimator
+path = sys.argv[1]
+first = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="openvino")
+second = FlowEstimator(path, device="cpu", input_size=(64, 128), engine="openvino")
+del first  # released before the one created after it, as the garbage collector may do
+gc.collect()
+del second
+gc.collect()
+caught = []
+signal.signal(signal.SIGUSR1, lambda *_: caught.append(1))  # Python handlers: SA_ONSTACK
+os.kill(os.getpid(), signal.SIGUSR1)
+print("handled", len(caught))
+"""
+
+
+def test_signals_are_still_delivered_after_engines_are_released(cached):
+    """OpenVINO's CPU plugin gives the calling thread its own alternate signal stack and
+    puts the previous one back when released; plugins released out of order left the
+    main thread pointing at unmapped memory, and the next Python-handled signal (SIGINT,
+    SIGTERM, the SIGCHLD torch's DataLoader handles) killed the process with SIGSEGV.
+    One OpenVINO Core per process keeps the stack valid (docs/node.md, "Engines")."""
+    import subprocess
+    import sys
+
+    path, cache_dir, _ = cached
+    proc = subprocess.run([sys.executable, "-c", SIGNAL_AFTER_ENGINES, str(path)],
+                          capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "SEMARFLOW_CACHE": str(cache_dir)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "handled 1" in proc.stdout

@@ -56,9 +56,9 @@ def cpu_has_native_bf16() -> bool:
         return any(f in flags for f in BF16_FLAGS)
     if not openvino_available():
         return False
-    import openvino as ov
+    from .openvino_engine import shared_core
 
-    return "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    return "BF16" in shared_core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
 
 
 def openvino_available() -> bool:

@@ -26,6 +26,13 @@ from . import cache
 
 HINTS = {"fp32": "f32", "bf16": "bf16"}
 
+# The CPU plugin of each OpenVINO Core gives the calling thread a new alternate signal
+# stack and, when released, puts back the one it found; Cores released out of order left
+# the thread on unmapped memory, so the next signal with a Python handler (SIGINT, SIGTERM,
+# torch DataLoader's SIGCHLD) killed the process with SIGSEGV. One Core per process keeps
+# the stack valid. Keyed by pid: a forked child makes its own and keeps the inherited one.
+_CORES: dict[int, object] = {}
+
 
 def _import_openvino():
     try:
@@ -34,6 +41,14 @@ def _import_openvino():
         raise InputError("engine openvino needs the openvino package "
                          "(pip install openvino; a dependency of semarflow_ros)") from None
     return ov
+
+
+def shared_core():
+    """This process's one OpenVINO Core (see _CORES): every read and compile goes through it."""
+    pid = os.getpid()
+    if pid not in _CORES:
+        _CORES[pid] = _import_openvino().Core()
+    return _CORES[pid]
 
 
 def ir_path(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
@@ -68,7 +83,7 @@ def build_ir(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
         cache.touch(xml)
         return xml
     ov = _import_openvino()
-    model = _with_uint8_inputs(ov, ov.Core().read_model(str(cache.exported_onnx(ckpt, size))))
+    model = _with_uint8_inputs(ov, shared_core().read_model(str(cache.exported_onnx(ckpt, size))))
     xml.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{xml.stem}.", suffix=".tmp.xml", dir=xml.parent)
     os.close(fd)
@@ -96,14 +111,14 @@ class OpenVinoEngine:
                  threads: int) -> None:
         if precision not in HINTS:
             raise InputError(f"engine openvino runs fp32 or bf16, not {precision}")
-        ov = _import_openvino()
+        _import_openvino()  # a clear error before any export work if it is missing
         xml = build_ir(ckpt, size)
         config = {"INFERENCE_PRECISION_HINT": HINTS[precision],
                   "INFERENCE_NUM_THREADS": int(threads),
                   "PERFORMANCE_HINT": "LATENCY",
                   "CACHE_DIR": str(cache.cache_dir() / "openvino" / "compiled")}
         try:
-            self.compiled = ov.Core().compile_model(str(xml), "CPU", config)
+            self.compiled = shared_core().compile_model(str(xml), "CPU", config)
         except RuntimeError as exc:
             for p in (xml, xml.with_suffix(".bin")):
                 p.unlink(missing_ok=True)
