@@ -292,6 +292,21 @@ def open_benchmark(bench: Path, kitti: bool, camera: str) -> FlowBenchmarkLayout
     return layout
 
 
+def parse_input_sizes(text: str) -> list[tuple[int, int]]:
+    """--input-sizes 'HxW,HxW' as network sizes, checked before any model is built."""
+    from semarflow_core.errors import InputError
+    from semarflow_core.estimator import check_input_size
+
+    sizes = []
+    for token in filter(None, text.split(",")):
+        try:
+            sizes.append(check_input_size(tuple(int(v) for v in token.split("x"))))
+        except (ValueError, InputError) as exc:
+            msg = exc if isinstance(exc, InputError) else "want HxW, e.g. 256x832"
+            raise SystemExit(f"error: --input-sizes {token!r}: {msg}") from None
+    return sizes
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("bench", type=Path, nargs="?",
@@ -337,6 +352,7 @@ def main() -> int:
         return 0
     if args.bench is None:
         parser.error("give BENCH_DIR (or --from-json REPORT ...)")
+    sizes = parse_input_sizes(args.input_sizes)
 
     import torch
 
@@ -364,7 +380,6 @@ def main() -> int:
             methods["OpenCV Farneback"] = (farneback, "true")
         elif m == "model":
             ckpts = [c.split("=", 1) for c in args.checkpoint] or [("SemARFlow (bundled)", None)]
-            sizes = [tuple(int(v) for v in t.split("x")) for t in args.input_sizes.split(",") if t]
             for name, path in ckpts:
                 for size in sizes or [None]:
                     tag = f" @{size[0]}x{size[1]}" if size else ""

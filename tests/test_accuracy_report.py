@@ -62,6 +62,9 @@ def test_bad_reports_and_compare_names_are_clear_errors(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
     proc = _run()
     assert proc.returncode == 2 and "BENCH_DIR" in proc.stderr
+    for size, why in (("384x1248", "multiples of 64"), ("256by832", "want HxW")):
+        proc = _run(str(tmp_path), "--input-sizes", f"256x832,{size}")
+        assert proc.returncode == 1 and why in proc.stderr and "Traceback" not in proc.stderr
 
 
 def _expected_epe(bench: Path, ckpt: Path | None, semantics: str) -> dict[str, float]:
