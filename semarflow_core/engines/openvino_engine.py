@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,7 @@ HINTS = {"fp32": "f32", "bf16": "bf16"}
 # torch DataLoader's SIGCHLD) killed the process with SIGSEGV. One Core per process keeps
 # the stack valid. Keyed by pid: a forked child makes its own and keeps the inherited one.
 _CORES: dict[int, object] = {}
+_CORES_LOCK = threading.Lock()  # estimators may be built on several threads at once
 
 
 def _import_openvino():
@@ -46,9 +48,10 @@ def _import_openvino():
 def shared_core():
     """This process's one OpenVINO Core (see _CORES): every read and compile goes through it."""
     pid = os.getpid()
-    if pid not in _CORES:
-        _CORES[pid] = _import_openvino().Core()
-    return _CORES[pid]
+    with _CORES_LOCK:
+        if pid not in _CORES:
+            _CORES[pid] = _import_openvino().Core()
+        return _CORES[pid]
 
 
 def ir_path(ckpt: Checkpoint, size: tuple[int, int]) -> Path:
