@@ -207,12 +207,33 @@ def test_signals_are_still_delivered_after_engines_are_released(cached):
     main thread pointing at unmapped memory, and the next Python-handled signal (SIGINT,
     SIGTERM, the SIGCHLD torch's DataLoader handles) killed the process with SIGSEGV.
     One OpenVINO Core per process keeps the stack valid (docs/node.md, "Engines")."""
+    import os
     import subprocess
     import sys
 
     path, cache_dir, _ = cached
     proc = subprocess.run([sys.executable, "-c", SIGNAL_AFTER_ENGINES, str(path)],
                           capture_output=True, text=True, timeout=120,
-                          env={**__import__("os").environ, "SEMARFLOW_CACHE": str(cache_dir)})
+                          env={**os.environ, "SEMARFLOW_CACHE": str(cache_dir)})
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "handled 1" in proc.stdout
+
+
+def test_one_core_per_process_and_a_forked_child_makes_its_own():
+    import os
+
+    parent = openvino_engine.shared_core()
+    assert openvino_engine.shared_core() is parent
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: its own Core, the inherited one left alone
+        try:
+            own = openvino_engine.shared_core()
+            ok = own is not parent and openvino_engine.shared_core() is own
+            os.write(write, b"1" if ok else b"0")
+        finally:
+            os._exit(0)
+    os.close(write)
+    assert os.read(read, 1) == b"1"
+    os.waitpid(pid, 0)
+    assert openvino_engine.shared_core() is parent
