@@ -152,7 +152,7 @@ sem_aug:
 run:
   device: auto
   amp: auto
-  threads: 2
+  threads: 1
   ckpt_every: 100
   keep_every: 1000
   val_every: 500
