@@ -4,6 +4,10 @@ a corrupt cache entry is removed with a clear error, and `auto` picks what the d
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -207,10 +211,6 @@ def test_signals_are_still_delivered_after_engines_are_released(cached):
     main thread pointing at unmapped memory, and the next Python-handled signal (SIGINT,
     SIGTERM, the SIGCHLD torch's DataLoader handles) killed the process with SIGSEGV.
     One OpenVINO Core per process keeps the stack valid (docs/node.md, "Engines")."""
-    import os
-    import subprocess
-    import sys
-
     path, cache_dir, _ = cached
     proc = subprocess.run([sys.executable, "-c", SIGNAL_AFTER_ENGINES, str(path)],
                           capture_output=True, text=True, timeout=120,
@@ -219,21 +219,15 @@ def test_signals_are_still_delivered_after_engines_are_released(cached):
     assert "handled 1" in proc.stdout
 
 
-def test_one_core_per_process_and_a_forked_child_makes_its_own():
-    import os
-
+def test_one_core_per_process_and_a_forked_child_makes_its_own(monkeypatch):
+    """Keyed by pid: the same Core on every call; another process id (a forked child)
+    gets a new one. Checked by changing the pid seen, not by forking this multi-threaded
+    pytest process (a child there can hang on a lock held by a thread that is gone)."""
     parent = openvino_engine.shared_core()
     assert openvino_engine.shared_core() is parent
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: its own Core, the inherited one left alone
-        try:
-            own = openvino_engine.shared_core()
-            ok = own is not parent and openvino_engine.shared_core() is own
-            os.write(write, b"1" if ok else b"0")
-        finally:
-            os._exit(0)
-    os.close(write)
-    assert os.read(read, 1) == b"1"
-    os.waitpid(pid, 0)
+    monkeypatch.setattr(openvino_engine, "_CORES", dict(openvino_engine._CORES))
+    monkeypatch.setattr(openvino_engine.os, "getpid", lambda: -1)
+    child = openvino_engine.shared_core()
+    assert child is not parent and openvino_engine.shared_core() is child
+    monkeypatch.undo()
     assert openvino_engine.shared_core() is parent
