@@ -152,7 +152,7 @@ sem_aug:
 run:
   device: auto
   amp: auto
-  threads: 1
+  threads: 2
   ckpt_every: 50
   keep_every: 0
   val_every: 500
