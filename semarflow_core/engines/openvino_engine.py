@@ -114,7 +114,6 @@ class OpenVinoEngine:
                  threads: int) -> None:
         if precision not in HINTS:
             raise InputError(f"engine openvino runs fp32 or bf16, not {precision}")
-        _import_openvino()  # a clear error before any export work if it is missing
         xml = build_ir(ckpt, size)
         config = {"INFERENCE_PRECISION_HINT": HINTS[precision],
                   "INFERENCE_NUM_THREADS": int(threads),
