@@ -152,7 +152,7 @@ sem_aug:
 run:
   device: auto
   amp: auto
-  threads: 2
+  threads: 1
   ckpt_every: 50
   keep_every: 0
   val_every: 500
