@@ -152,7 +152,7 @@ sem_aug:
 run:
   device: auto
   amp: auto
-  threads: 1
+  threads: 2
   ckpt_every: 100
   keep_every: 1000
   val_every: 500
