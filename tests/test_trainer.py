@@ -214,6 +214,10 @@ def test_a_second_ctrl_c_stops_at_once(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert proc.stderr.readline().strip() == "slow"
     proc.send_signal(signal.SIGINT)
+    # waiting for the acknowledgement, not a fixed time: two signals delivered before the
+    # child runs again would arrive as one
+    assert proc.stderr.readline() == "\n"
+    assert "SIGINT: stopping after this iteration" in proc.stderr.readline()
     time.sleep(0.5)
     assert proc.poll() is None  # the first Ctrl-C waits for the iteration
     proc.send_signal(signal.SIGINT)

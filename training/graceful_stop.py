@@ -2,7 +2,8 @@
 
 A job scheduler preempting a run (SLURM, Kubernetes, systemd: SIGTERM to the whole process
 group), `kill PID` or Ctrl-C should cost no training and leave no traceback. While
-`StopRequests` is active, the first such signal is only recorded; the trainer checks
+`StopRequests` is active, the first such signal is recorded and acknowledged on stderr
+(a long iteration would otherwise look like an ignored Ctrl-C); the trainer checks
 `requested()` between iterations, saves its state and calls `reraise()`, which restores the
 handlers that were there before and raises the signal again, so the process ends exactly
 as it would have at that moment (`semarflow train`: one line, exit 143 or 130). A second
@@ -14,6 +15,7 @@ the trainer down with a worker traceback.
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from types import FrameType
@@ -50,6 +52,11 @@ class StopRequests:
             signal.raise_signal(signum)
             return
         self.signum = signum
+        # os.write, not print: the handler may interrupt a progress-bar write to stderr,
+        # and a buffered stream refuses such a re-entrant call
+        name = signal.Signals(signum).name
+        os.write(2, f"\n{name}: stopping after this iteration ({name} again to stop "
+                    "now, without saving)\n".encode())
 
     def _restore(self) -> None:
         for sig, handler in self._previous.items():
