@@ -118,6 +118,17 @@ class FlowNode(Node):
         # overrides are declared first so that unknown ones can be named (then dropped)
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **node_kwargs)
+        try:
+            self._start()
+        except BaseException:
+            # a node that fails to start releases its ROS entities now, while the context
+            # is up, not at interpreter exit after `rclpy.try_shutdown()`
+            with contextlib.suppress(Exception):
+                self.destroy_node()
+            raise
+
+    def _start(self) -> None:
+        """Check the parameters, load the model, then create the topics and the worker."""
         self.stats = NodeStats()
         self._warned: dict[str, tuple[float, int]] = {}
         self.values = self._declare_parameters()
