@@ -15,6 +15,7 @@ the trainer down with a worker traceback.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -53,10 +54,12 @@ class StopRequests:
             return
         self.signum = signum
         # os.write, not print: the handler may interrupt a progress-bar write to stderr,
-        # and a buffered stream refuses such a re-entrant call
+        # and a buffered stream refuses such a re-entrant call; a closed or piped-away
+        # stderr (EPIPE) must not turn the graceful stop into an error
         name = signal.Signals(signum).name
-        os.write(2, f"\n{name}: stopping after this iteration ({name} again to stop "
-                    "now, without saving)\n".encode())
+        with contextlib.suppress(OSError):
+            os.write(2, f"\n{name}: stopping after this iteration ({name} again to stop "
+                        "now, without saving)\n".encode())
 
     def _restore(self) -> None:
         for sig, handler in self._previous.items():
