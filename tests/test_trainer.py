@@ -197,7 +197,10 @@ def test_a_second_ctrl_c_stops_at_once(tmp_path):
     cfg_path = tmp_path / "cfg.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     code = textwrap.dedent(f"""
-        import sys, time
+        import signal, sys, time
+        # Ctrl-C as in a terminal, even when the runner ignores SIGINT (a `nohup ... &`
+        # job): the trainer leaves an ignored SIGINT ignored, on purpose
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         import training.trainer as t
         step = t.Trainer.step
         def slow_step(self, batch):  # the third iteration takes minutes
@@ -215,7 +218,7 @@ def test_a_second_ctrl_c_stops_at_once(tmp_path):
     assert proc.stderr.readline().strip() == "slow"
     proc.send_signal(signal.SIGINT)
     # waiting for the acknowledgement, not a fixed time: two signals delivered before the
-    # child runs again would arrive as one
+    # child runs again would arrive as one (POSIX signals do not queue)
     assert proc.stderr.readline() == "\n"
     assert "SIGINT: stopping after this iteration" in proc.stderr.readline()
     time.sleep(0.5)
