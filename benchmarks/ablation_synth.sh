@@ -1,20 +1,24 @@
 #!/usr/bin/env bash
 # Equal-budget ablation of paper Table 3 on synthetic scenes: trains the variants'
-# training/configs/<prefix>_<variant>.yaml runs one after another (resuming any that stopped),
+# <configs>/<prefix>_<variant>.yaml runs one after another (resuming any that stopped),
 # then scores them on synth-val (and, with --kitti, on a real KITTI folder) with paired
 # differences.
-# Usage: benchmarks/ablation_synth.sh [--prefix synth_ablation] [--variants final,enc,baseline,arflow]
-#          [--size 128x384] [--kitti DIR] [RUNS_DIR=runs/ablation] [SYNTH_VAL=runs/synth-val]
-# The bundled model's recipe at equal budget (docs/results.md):
-#   benchmarks/ablation_synth.sh --prefix synth_recipe_ablation --variants final,baseline \
-#     --size 256x832 --kitti ../shared/data/kitti2012_flow_sample/training runs/recipe_ablation
+# Usage: benchmarks/ablation_synth.sh [--configs training/configs] [--prefix synth_ablation]
+#          [--variants final,enc,baseline,arflow] [--size 128x384] [--kitti DIR]
+#          [RUNS_DIR=runs/ablation] [SYNTH_VAL=runs/synth-val]
+# The bundled model's recipe at equal budget (docs/history.md, "Ablation at equal budget"):
+#   benchmarks/ablation_synth.sh --configs experiments/recipe_ablation \
+#     --prefix synth_recipe_ablation --variants final,baseline \
+#     --size 256x832 --kitti KITTI/training runs/recipe_ablation
 set -euo pipefail
+configs=training/configs
 prefix=synth_ablation
 variants_csv=final,enc,baseline,arflow
 size=128x384
 kitti=
 while [[ $# -gt 0 && $1 == --* ]]; do
   case $1 in
+    --configs) configs=${2%/}; shift 2 ;;
     --prefix) prefix=$2; shift 2 ;;
     --variants) variants_csv=$2; shift 2 ;;
     --size) size=$2; shift 2 ;;
@@ -24,7 +28,6 @@ while [[ $# -gt 0 && $1 == --* ]]; do
 done
 runs=${1:-runs/ablation}
 val=${2:-runs/synth-val}
-py=${PYTHON:-python}
 IFS=, read -r -a variants <<< "$variants_csv"
 # checked first: the scoring comes after hours of training
 if [[ ! -d "$val" ]]; then
@@ -36,8 +39,8 @@ if [[ -n "$kitti" && ! -d "$kitti" ]]; then
   exit 2
 fi
 for v in "${variants[@]}"; do
-  if [[ ! -f "training/configs/${prefix}_$v.yaml" ]]; then
-    echo "no config training/configs/${prefix}_$v.yaml" >&2
+  if [[ ! -f "$configs/${prefix}_$v.yaml" ]]; then
+    echo "no config $configs/${prefix}_$v.yaml" >&2
     exit 2
   fi
 done
@@ -46,7 +49,7 @@ for v in "${variants[@]}"; do
   if [[ -f "$out/checkpoints/last.pt" ]]; then
     semarflow train --resume "$out"
   else
-    semarflow train "training/configs/${prefix}_$v.yaml" --out "$out"
+    semarflow train "$configs/${prefix}_$v.yaml" --out "$out"
   fi
 done
 has() { [[ ",$variants_csv," == *",$1,"* ]]; }
@@ -60,9 +63,9 @@ done
 if has final && has enc; then compares+=(--compare "$(row final):$(row enc)"); fi
 if has baseline && has arflow; then compares+=(--compare "$(row baseline):$(row arflow)"); fi
 # scored in fp32: the ablation compares training recipes, not inference settings
-"$py" benchmarks/accuracy_synth_val.py "$val" --methods model "${ckpts[@]}" \
+semarflow eval-synth "$val" --methods model "${ckpts[@]}" \
   --input-sizes "$size" --precisions fp32 --per-class --out "$runs/report.json" "${compares[@]}"
 if [[ -n "$kitti" ]]; then
-  "$py" benchmarks/accuracy_synth_val.py "$kitti" --kitti --methods model "${ckpts[@]}" \
+  semarflow eval-synth "$kitti" --kitti --methods model "${ckpts[@]}" \
     --input-sizes "$size" --precisions fp32 --out "$runs/report_kitti.json" "${compares[@]}"
 fi

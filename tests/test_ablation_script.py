@@ -27,11 +27,19 @@ def test_missing_synth_val_is_refused(tmp_path: Path) -> None:
 
 
 def test_missing_variant_config_is_refused(tmp_path: Path) -> None:
-    result = _run("--prefix", "synth_recipe_ablation", "--variants", "final,enc",
+    result = _run("--configs", "experiments/recipe_ablation/", "--prefix",
+                  "synth_recipe_ablation", "--variants", "final,enc",
                   str(tmp_path / "runs"), str(tmp_path))
     assert result.returncode == 2
-    assert "training/configs/synth_recipe_ablation_enc.yaml" in result.stderr
+    assert "no config experiments/recipe_ablation/synth_recipe_ablation_enc.yaml" in result.stderr
+    assert "synth_recipe_ablation_final" not in result.stderr  # that one exists there
     assert not (tmp_path / "runs").exists()
+
+
+def test_default_config_folder_is_training_configs(tmp_path: Path) -> None:
+    result = _run("--variants", "final,nope", str(tmp_path / "runs"), str(tmp_path))
+    assert result.returncode == 2
+    assert "no config training/configs/synth_ablation_nope.yaml" in result.stderr
 
 
 def test_missing_kitti_folder_is_refused(tmp_path: Path) -> None:

@@ -1,5 +1,6 @@
-"""Every training config the repository ships resolves the way `semarflow train` resolves it,
-and the ablation pairs differ only in what they ablate (equal budget)."""
+"""Every training config the repository ships (training/configs/ and the finished studies in
+experiments/) resolves the way `semarflow train` resolves it, and the ablation pairs differ
+only in what they ablate (equal budget)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,12 +10,15 @@ import pytest
 from semarflow_core.model.config import ModelConfig
 from training.config import load_config
 
-CONFIGS = Path(__file__).resolve().parent.parent / "training" / "configs"
-SHIPPED = sorted(CONFIGS.glob("*.yaml"))
+REPO = Path(__file__).resolve().parent.parent
+CONFIGS = REPO / "training" / "configs"
+EXPERIMENTS = REPO / "experiments"
+SHIPPED = sorted(CONFIGS.glob("*.yaml")) + sorted(EXPERIMENTS.glob("*/*.yaml"))
 
 
 def test_configs_are_found() -> None:
-    assert len(SHIPPED) > 30
+    assert len(list(CONFIGS.glob("*.yaml"))) > 25
+    assert len(list(EXPERIMENTS.glob("*/*.yaml"))) >= 10
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
@@ -23,7 +27,7 @@ def test_shipped_config_resolves(path: Path) -> None:
     ModelConfig.from_name(cfg["model"]["variant"])
     init = cfg["model"]["init"]
     if init and str(init).startswith("semarflow_core/"):  # a file the repository ships
-        assert (CONFIGS.parent.parent / init).is_file(), init
+        assert (REPO / init).is_file(), init
 
 
 def _without(cfg: dict, *keys: str) -> dict:
@@ -34,8 +38,9 @@ def _without(cfg: dict, *keys: str) -> dict:
 
 
 def test_recipe_ablation_rows_share_their_budget() -> None:
-    final = load_config(CONFIGS / "synth_recipe_ablation_final.yaml")
-    baseline = load_config(CONFIGS / "synth_recipe_ablation_baseline.yaml")
+    final = load_config(EXPERIMENTS / "recipe_ablation" / "synth_recipe_ablation_final.yaml")
+    baseline = load_config(EXPERIMENTS / "recipe_ablation" /
+                           "synth_recipe_ablation_baseline.yaml")
     assert ModelConfig.from_name(final["model"]["variant"]).uses_semantics
     assert not ModelConfig.from_name(baseline["model"]["variant"]).uses_semantics
     assert final["model"]["init"] is None and baseline["model"]["init"] is None

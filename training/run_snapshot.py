@@ -11,8 +11,8 @@ weights (one fp16 copy of the network fits the size limit): the restored run con
 from the averaged weights, and its average starts again from them.
 docs/training.md, "The long run".
 
-    python -m training.run_snapshot save runs/synth_v2 training/long_run
-    python -m training.run_snapshot restore training/long_run runs/synth_v2
+    python -m training.run_snapshot save runs/synth_v2 snapshots/long_run
+    python -m training.run_snapshot restore snapshots/long_run runs/synth_v2
 """
 
 from __future__ import annotations

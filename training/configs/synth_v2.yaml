@@ -9,7 +9,7 @@
 # peak learning rate of 1e-4: at 4e-4 (v1's) the forward-backward visible fraction fell
 # from 0.35 to 0.05 within 400 iterations, starving the unsupervised terms (pilot and a
 # first start of this run, docs/results.md).
-# The long run (training/long_run/) rendered generator-1 scenes until iteration 800 and
+# The long run (snapshots/long_run/) rendered generator-1 scenes until iteration 800 and
 # generator-2 scenes since (`--set data.stages.0.dataset.generator=2` at that resume), and
 # averages its weights (optim.ema_decay, what it validates and exports) since 1,200: the
 # values below are what a new run uses from the start.

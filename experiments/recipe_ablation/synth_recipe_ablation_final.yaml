@@ -1,4 +1,4 @@
-# Table 3 at equal budget with the bundled model's recipe (issue 17): does the semantic input
+# Table 3 at equal budget with the bundled model's recipe: does the semantic input
 # help when the network is trained the way the bundled model is? This file: "+enc +aug"
 # (the final network); synth_recipe_ablation_baseline.yaml: the same without semantics
 # (learned upsampler, no smoothness, no semantic encoder, no semantic augmentation).
@@ -11,7 +11,7 @@
 # marks every pixel occluded), then forward-backward occlusion, the AR pass and (this row)
 # the semantic augmentation. Scored on synth-val 200 and the KITTI 2012 sample at 256 x 832
 # (docs/results.md, "Ablation at equal budget", "With the bundled model's recipe").
-base: synth_v2.yaml
+base: ../../training/configs/synth_v2.yaml
 name: synth_recipe_ablation_final
 seed: 0
 model: {variant: final, init: null}

@@ -5,7 +5,7 @@ each precision's EPE against the exact ground truth.
 The project's rule: bf16 may become a default only if it moves the flow by <= 0.05 px
 EPE against fp32 on realistic scenes with a trained model.
 
-    nice -n 10 .venv/bin/python benchmarks/bf16_accuracy.py --checkpoint C --pairs 8
+    nice -n 10 .venv/bin/python experiments/bf16_accuracy/bf16_accuracy.py --checkpoint C --pairs 8
 """
 
 from __future__ import annotations

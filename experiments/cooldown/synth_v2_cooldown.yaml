@@ -4,7 +4,7 @@
 # average (copy its checkpoints/last.pt to the path below), the long run's data, recipe and
 # signal (generator 3, supervised + unsupervised passes), a fresh optimiser warmed up over
 # the first 5 % and then a linear anneal to zero. The long run itself is not touched.
-base: synth_v2.yaml
+base: ../../training/configs/synth_v2.yaml
 name: synth_v2_cooldown
 model: {variant: final, init: runs/cooldown/init_ema.pt}
 data:

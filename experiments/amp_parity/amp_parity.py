@@ -12,8 +12,8 @@ with `run.amp=none` (fp32) and once with `run.amp=bf16`, then compares them:
 Both runs start from the config's `model.init`, copied to WORK/init.pt before the first
 run (the bundled model can be replaced while the two run one after the other).
 
-    python benchmarks/amp_parity.py --work runs/amp_check            # 300 iterations
-    python benchmarks/amp_parity.py --work runs/amp_check --report-only
+    python experiments/amp_parity/amp_parity.py --work runs/amp_check            # 300 iterations
+    python experiments/amp_parity/amp_parity.py --work runs/amp_check --report-only
 
 Re-running continues unfinished runs (`semarflow train --resume`). Prints a Markdown
 table and writes WORK/report.json (docs/training.md, "Mixed precision").

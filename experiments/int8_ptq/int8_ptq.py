@@ -9,7 +9,7 @@ pairs rendered at the network size; reported per model: mean |d| against torch f
 of one inference (all threads), all in the same run. Needs `nncf` (not a project
 dependency: `pip install nncf`, or put it on PYTHONPATH).
 
-    nice .venv/bin/python benchmarks/int8_ptq.py --calib 32 --pairs 20 [--ignore-matmul]
+    nice .venv/bin/python experiments/int8_ptq/int8_ptq.py --calib 32 --pairs 20 [--ignore-matmul]
 """
 
 from __future__ import annotations

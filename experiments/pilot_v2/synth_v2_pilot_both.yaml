@@ -2,7 +2,7 @@
 # 400 iterations from the v1 weights, 128 x 384 crops of 256 x 832 frames, batch 2, bf16,
 # 1,000 training scenes; this variant: supervised EPE and the unsupervised passes together.
 # The other three variants change only the loss terms (synth_v2_pilot_*.yaml).
-base: synth_v2.yaml
+base: ../../training/configs/synth_v2.yaml
 name: synth_v2_pilot_both
 data:
   crop: [128, 384]
