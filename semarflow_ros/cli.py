@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "node": ("node", "Run the ROS 2 flow node (same as `ros2 run semarflow_ros flow_node`)"),
     "infer": ("infer", "Estimate flow for one image pair (+ semantic maps) and write it"),
     "eval": ("eval_cmd", "Evaluate predicted flow against KITTI-format ground truth"),
+    "eval-synth": ("eval_synth", "Score models and classical baselines on synth-val or KITTI"),
     "replay": ("replay", "Run the model over an MCAP/rosbag2 bag and write the results to a bag"),
     "play": ("play", "Publish a bag's messages to live ROS 2 topics with recorded timing"),
     "bag2dataset": ("bag2dataset", "Convert bags into the sequence layout training reads"),

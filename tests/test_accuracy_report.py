@@ -1,4 +1,5 @@
-"""benchmarks/accuracy_synth_val.py --from-json: merged tables, per-class, paired intervals."""
+"""`semarflow eval-synth`: benchmark runs, merged tables (--from-json), per class, paired
+intervals, one-line errors; and the old script name that forwards to it."""
 
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def _row(epe: list[float], per_class: dict[str, tuple[float, float, float]]) -> 
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
-                          text=True, cwd=REPO)
+    return subprocess.run([sys.executable, "-m", "semarflow_ros.cli", "eval-synth", *args],
+                          capture_output=True, text=True, cwd=REPO)
 
 
 def test_merged_reports_tables_and_paired_difference(tmp_path: Path) -> None:
@@ -54,17 +55,23 @@ def test_bad_reports_and_compare_names_are_clear_errors(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     proc = _run("--from-json", str(bad))
-    assert proc.returncode == 1 and "not a report of this script" in proc.stderr
+    assert proc.returncode == 2 and "not an accuracy report" in proc.stderr
+    assert proc.stderr.startswith("semarflow eval-synth: error:")
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"results": {"A": _row([1.0], {})}}))
     proc = _run("--from-json", str(good), "--compare", "A:Z")
-    assert proc.returncode == 1 and "want 'A:B'" in proc.stderr
+    assert proc.returncode == 2 and "want 'A:B'" in proc.stderr
     assert "Traceback" not in proc.stderr
     proc = _run()
     assert proc.returncode == 2 and "BENCH_DIR" in proc.stderr
     for size, why in (("384x1248", "multiples of 64"), ("256by832", "want HxW")):
         proc = _run(str(tmp_path), "--input-sizes", f"256x832,{size}")
-        assert proc.returncode == 1 and why in proc.stderr and "Traceback" not in proc.stderr
+        assert proc.returncode == 2 and why in proc.stderr and "Traceback" not in proc.stderr
+    for flag, value in (("--semantics", "true,wrong"), ("--methods", "zero,raft"),
+                        ("--refine", "dis,sharp")):
+        proc = _run(str(tmp_path), flag, value)
+        assert proc.returncode == 2 and value.split(",")[1] in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
 
 
 def _expected_epe(bench: Path, ckpt: Path | None, semantics: str) -> dict[str, float]:
@@ -133,7 +140,7 @@ def test_benchmark_run_with_semantic_input_ablation(tmp_path: Path) -> None:
     late = tmp_path / "late.json"
     proc = _run(str(bench), "--methods", "zero", "--compare", "zero flow:m shuffled",
                 "--out", str(late))
-    assert proc.returncode == 1 and "want 'A:B'" in proc.stderr and "zero flow" in proc.stderr
+    assert proc.returncode == 2 and "want 'A:B'" in proc.stderr and "zero flow" in proc.stderr
     assert "EPE_all" not in proc.stdout and not late.exists()
 
 
@@ -187,3 +194,14 @@ def test_a_folder_that_is_not_a_benchmark_is_a_clear_error(tmp_path: Path) -> No
                           capture_output=True, text=True, cwd=REPO)
     assert fast.returncode != 0 and "Traceback" not in fast.stderr
     assert f"did you mean {tmp_path / 'training'}" in fast.stderr
+
+
+def test_old_script_name_runs_the_command(tmp_path: Path) -> None:
+    """benchmarks/accuracy_synth_val.py forwards to `semarflow eval-synth` (same tables)."""
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"results": {"A": _row([1.0, 3.0], {})}}))
+    old = subprocess.run([sys.executable, str(SCRIPT), "--from-json", str(report)],
+                         capture_output=True, text=True, cwd=REPO)
+    new = _run("--from-json", str(report))
+    assert old.returncode == 0 and new.returncode == 0, old.stderr
+    assert "| A | 2.000 |" in old.stdout and old.stdout == new.stdout
