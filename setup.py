@@ -76,6 +76,7 @@ setup(
         "console_scripts": [
             "semarflow = semarflow_ros.cli:main",
             "flow_node = semarflow_ros.flow_node:main",
+            "flow_lifecycle_node = semarflow_ros.flow_lifecycle_node:main",
         ],
     },
 )

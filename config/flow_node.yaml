@@ -12,7 +12,7 @@
     precision: "auto"
     # Inference engine: auto (openvino on the CPU, torch on CUDA), torch, openvino or onnxruntime (CPU fp32); graph engines export once and cache (read-only)
     engine: "auto"
-    # Flow refinement at the image resolution: none, or variational (OpenCV's variational refinement: more precise flow, about 0.1 s more per 256 x 832 pair on one CPU thread) (read-only)
+    # Flow refinement at the image resolution: none; variational (OpenCV's variational refinement); dis (OpenCV DIS started from the network's flow, then variational: the most precise flow, 0.1-0.25 s more per pair on one CPU thread) (read-only)
     refine: "none"
     # Network input height in px (multiple of 64); 0 = the model's recommended size (read-only)
     input_height: 0
@@ -20,6 +20,12 @@
     input_width: 0
     # Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore
     semantic_format: "trainid"
+    # Label maps of a model with semantic input: topic (subscribe `semantic`) or none (camera only: all-ignore maps, ungated motion_boundary, less precise flow; docs/node.md) (read-only)
+    semantic_source: "topic"
+    # Seconds without a label map while images arrive before the semantic stream counts as stopped (/diagnostics WARN, throttled warning)
+    semantic_timeout: 1.0
+    # When the semantic stream stopped: wait (no flow until maps come back) or blank (go on with all-ignore maps and ungated boundaries until they do)
+    semantic_fallback: "wait"
     # Max stamp difference (s) between an image and its semantic map
     sync_tolerance: 0.01
     # Max time (s) between the two frames of a pair; a larger gap resets the pair

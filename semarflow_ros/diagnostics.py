@@ -109,6 +109,7 @@ class NodeStats:
     frames_out: int = 0
     dropped_busy: int = 0
     resets: int = 0
+    blank_map_frames: int = 0  # images paired without a label map (semantic_fallback blank)
     inference_errors: int = 0
     bad: dict[str, int] = field(default_factory=lambda: dict.fromkeys(BAD_KINDS, 0))
     last_image: float | None = None
@@ -203,8 +204,15 @@ class NodeStats:
         sync: dict[str, int],
         extra: dict[str, str],
         now: float | None = None,
+        fallback: str = "wait",
+        silence_s: float | None = None,
     ) -> tuple[int, str, list[tuple[str, str]]]:
-        """(level, message, key/value pairs) describing the node's health now."""
+        """(level, message, key/value pairs) describing the node's health now.
+
+        `uses_semantics`: the node subscribes label maps; they count as stopped when
+        none came for `semantic_timeout_s` (`silence_s`: seconds since the last one or
+        since the node opened its topics; default from the last one) while images
+        arrive. `fallback` ("wait" | "blank") says what the flow does meanwhile."""
         now = time.monotonic() if now is None else now
         with self._lock:
             lat = list(self.latencies_ms)
@@ -214,13 +222,18 @@ class NodeStats:
                 level = ERROR
                 msgs.append(f"inference failed: {self.last_error_reason}")
             images_flowing = self.last_image is not None and now - self.last_image < 2.0
-            if uses_semantics and images_flowing and (
-                self.last_semantic is None or now - self.last_semantic > semantic_timeout_s
-            ):
+            if silence_s is None:
+                silence_s = (float("inf") if self.last_semantic is None
+                             else now - self.last_semantic)
+            if uses_semantics and images_flowing and silence_s > semantic_timeout_s:
                 level = max(level, WARN)
                 since = ("never received" if self.last_semantic is None
                          else f"none for {now - self.last_semantic:.1f} s")
-                msgs.append(f"semantic stream stopped ({since}); no flow is published")
+                then = ("flow goes on with blank label maps and ungated motion boundaries "
+                        "(semantic_fallback blank)" if fallback == "blank"
+                        else "no flow is published (semantic_fallback:=blank would go "
+                        "on with blank maps)")
+                msgs.append(f"semantic stream stopped ({since}); {then}")
             if self.last_bad is not None and now - self.last_bad < RECENT_S:
                 level = max(level, WARN)
                 msgs.append(f"bad input dropped: {self.last_bad_reason}")
@@ -245,6 +258,7 @@ class NodeStats:
                 ("bad_messages", sum(self.bad.values())),
                 *((f"bad_{k}", v) for k, v in self.bad.items()),
                 ("resets", self.resets),
+                ("blank_map_frames", self.blank_map_frames),
                 *((f"lost_in_transport_{t}", self.lost_in_transport.get(t, 0))
                   for t in ("image", "semantic")),
                 ("incompatible_qos", self.incompatible_qos),

@@ -21,6 +21,8 @@ from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_
 SEMANTIC_FORMATS = LABEL_FORMATS
 RELIABILITIES = ("best_effort", "reliable")
 TRANSPORTS = ("raw", "compressed")  # image_transport names (docs/node.md)
+SEMANTIC_SOURCES = ("topic", "none")  # none: camera only, blank label maps (docs/node.md)
+SEMANTIC_FALLBACKS = ("wait", "blank")  # what a stopped semantic stream does to the flow
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,18 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("semantic_format", "trainid",
               "Label ids on `semantic`: Cityscapes trainid (0-18) or labelid (0-33); 255 = ignore",
               choices=SEMANTIC_FORMATS),
+    ParamSpec("semantic_source", "topic",
+              "Label maps of a model with semantic input: topic (subscribe `semantic`) or "
+              "none (camera only: the model gets all-ignore maps, motion_boundary is "
+              "ungated, flow is less precise; docs/node.md)",
+              choices=SEMANTIC_SOURCES, read_only=True),
+    ParamSpec("semantic_timeout", 1.0,
+              "Seconds without a label map while images arrive before the semantic stream "
+              "counts as stopped (/diagnostics WARN, throttled warning)", lo=0.05, hi=3600.0),
+    ParamSpec("semantic_fallback", "wait",
+              "When the semantic stream stopped: wait (no flow until maps come back) or "
+              "blank (go on with all-ignore maps and ungated boundaries until they do)",
+              choices=SEMANTIC_FALLBACKS),
     ParamSpec("sync_tolerance", DEFAULT_SYNC_TOLERANCE_S,
               "Max stamp difference (s) between an image and its semantic map",
               lo=0.0, hi=1.0),
@@ -136,6 +150,8 @@ def check(name: str, value: Any) -> str | None:
     if name == "boundary_classes":
         if isinstance(value, str) or not all(isinstance(v, str) for v in value):
             return f"boundary_classes must be a list of strings, got {value!r}"
+        if not value:
+            return "boundary_classes must name at least one class, got []"
         try:
             resolve_classes(list(value))
         except InputError as exc:

@@ -2,6 +2,8 @@
 
 ROS arguments follow `--ros-args`, e.g.
   semarflow node --ros-args -r image:=/camera/image_raw -p input_width:=1216
+  semarflow node --lifecycle --ros-args -r image:=/camera/image_raw
+(`--lifecycle`: the managed node, the same program as `flow_lifecycle_node`.)
 Run `flow_node --help` for the parameter list.
 """
 
@@ -12,6 +14,9 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`--ros-args` and everything after it go to ROS unchanged."""
+    parser.add_argument("--lifecycle", action="store_true",
+                        help="run the managed (lifecycle) node: configure loads the model, "
+                             "activate starts the topics (docs/node.md)")
     parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                         metavar="ROS_ARGS",
                         help="ROS 2 arguments: remappings (-r), parameters (-p), --params-file")
@@ -19,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Start the node; returns its exit code (0 on SIGINT/SIGTERM, 2 on bad parameters)."""
-    from semarflow_ros.flow_node import main
+    if args.lifecycle:
+        from semarflow_ros.flow_lifecycle_node import main
+    else:
+        from semarflow_ros.flow_node import main
 
     return main([] if args.ros_args is None else ["--ros-args", *args.ros_args])
