@@ -29,7 +29,7 @@ from rclpy.parameter import Parameter
 from semarflow_ros import node_params
 from semarflow_ros.flow_node import USAGE as NODE_USAGE
 from semarflow_ros.flow_node import run_node
-from semarflow_ros.flow_runtime import FlowRuntime, NodeConfigError
+from semarflow_ros.node_runtime import FlowRuntime, NodeConfigError
 
 NODE_NAME = "flow_node"  # the same node name: remappings and parameter files carry over
 PROG = "flow_lifecycle_node"

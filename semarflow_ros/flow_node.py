@@ -19,8 +19,8 @@ label maps, ungated boundaries). `flow_lifecycle_node` is the same node as a man
 replay` and `semarflow bag2dataset` run on bags: decode (labelIds to trainIds),
 synchronize, pair gate (gap, clock jump, resolution change), `process_pair` (flow,
 colour, boundaries, occlusion). Parameters are validated in the on-set callback and
-applied in the post-set callback. The steps are in `flow_runtime`, the data path
-(callbacks, worker, diagnostics) in `flow_io`.
+applied in the post-set callback. The steps are in `node_runtime`, the data path
+(callbacks, worker, diagnostics) in `node_io`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from rclpy.node import Node
 from semarflow_core.errors import SemarflowError
 from semarflow_ros import dds_profile, node_params
 from semarflow_ros.diagnostics import ERROR, OK, WARN
-from semarflow_ros.flow_runtime import FlowRuntime, NodeConfigError
+from semarflow_ros.node_runtime import FlowRuntime, NodeConfigError
 
 NODE_NAME = "flow_node"
 USAGE = f"""usage: flow_node [-h] [--ros-args [ROS_ARGS ...]]

@@ -1,6 +1,6 @@
 """The flow node's data path: input callbacks, the inference worker, diagnostics.
 
-A mixin of `flow_runtime.FlowRuntime` (which creates the topics these callbacks serve).
+A mixin of `node_runtime.FlowRuntime` (which creates the topics these callbacks serve).
 The executor thread runs the callbacks (decode, validate, synchronize) and hands the
 newest frame pair to one inference worker; a pair still waiting when a newer one
 arrives is dropped and counted (latest wins), so queues stay bounded at any input rate.

@@ -10,7 +10,7 @@ its steps at the moments they need them (docs/node.md, "Managed (lifecycle) node
   _release_model       drop the model
 
 The plain node runs all of them in its constructor; the lifecycle node runs them in its
-transitions. Input callbacks, inference and diagnostics live in `flow_io.FlowIO`.
+transitions. Input callbacks, inference and diagnostics live in `node_io.FlowIO`.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from semarflow_core.errors import SemarflowError
 from semarflow_core.sync import StampSynchronizer
 from semarflow_ros import node_params
 from semarflow_ros.diagnostics import NodeStats
-from semarflow_ros.flow_io import TRANSPORT_WARN_PERIOD_S, FlowIO
+from semarflow_ros.node_io import TRANSPORT_WARN_PERIOD_S, FlowIO
 
 ROS_OWN_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's
 # The price of camera-only operation for the bundled model, measured on synth-val
