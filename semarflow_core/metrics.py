@@ -196,12 +196,49 @@ def _sum_counts(per_image: Iterable[dict[str, list[float]]]) -> dict[str, list[f
     return totals
 
 
-def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, Any]:
+EMPTY_OCC = ("skip", "zero")
+RESIZE_MODES = ("align_corners", "half_pixel")
+
+
+def resize_flow_half_pixel(pred: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The release's resize of a prediction (h x w x 2) to the ground truth's H x W:
+    u x W / w, v x H / h, then OpenCV's bilinear resize (half-pixel centres)
+    (docs/method.md, "Evaluation", "Release:"; `run.val_resize: half_pixel`)."""
+    import cv2
+
+    h, w = pred.shape[:2]
+    big_h, big_w = int(shape[0]), int(shape[1])
+    scaled = np.array(pred, dtype=np.float32, copy=True)
+    scaled[..., 0] = scaled[..., 0] / w * big_w
+    scaled[..., 1] = scaled[..., 1] / h * big_h
+    return cv2.resize(scaled, (big_w, big_h), interpolation=cv2.INTER_LINEAR)
+
+
+def _per_image_means(results: list[dict[str, Any]], empty_occ: str) -> dict[str, float]:
+    """Means of the per-image values; with `empty_occ` "zero" (the release) an image whose
+    occ region is empty counts as EPE_occ = 0 instead of being left out."""
+    if empty_occ not in EMPTY_OCC:
+        raise InputError(f"empty_occ must be one of {', '.join(EMPTY_OCC)}, got {empty_occ!r}")
+    out: dict[str, float] = {}
+    for region in REGIONS:
+        for key in (f"EPE_{region}", f"Fl_{region}"):
+            if key == "EPE_occ" and empty_occ == "zero":
+                values = [r.get(key, 0.0) for r in results if "occ" in r["counts"]]
+            else:
+                values = [r[key] for r in results if key in r]
+            if values:
+                out[key] = float(np.mean(values))
+    return out
+
+
+def aggregate(results: list[dict[str, Any]], pooled: bool = False,
+              empty_occ: str = "skip") -> dict[str, Any]:
     """Combine `evaluate_pair` results over a set of images.
 
     Per image (default, as the paper's code): each metric is the mean of the per-image
-    values over the images where that region is non-empty. ``pooled=True`` (KITTI devkit):
-    errors and outliers summed over all pixels of all images.
+    values over the images where that region is non-empty (`empty_occ` "zero": images
+    without occluded pixels count as EPE_occ 0, as the release counts them). ``pooled=True``
+    (KITTI devkit): errors and outliers summed over all pixels of all images.
     Per-class and per-magnitude rows are always pooled (shares are meaningless per image).
     """
     if not results:
@@ -211,11 +248,7 @@ def aggregate(results: list[dict[str, Any]], pooled: bool = False) -> dict[str, 
     if pooled:
         summary.update(_metrics_from_counts(totals))
     else:
-        for region in REGIONS:
-            for key in (f"EPE_{region}", f"Fl_{region}"):
-                values = [r[key] for r in results if key in r]
-                if values:
-                    summary[key] = float(np.mean(values))
+        summary.update(_per_image_means(results, empty_occ))
     if all("class_counts" in r for r in results):
         class_totals = _sum_counts(r["class_counts"] for r in results)
         ordered = {n: class_totals[n] for n in TRAIN_CLASSES if n in class_totals}

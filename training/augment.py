@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from semarflow_core.model import one_hot_labels
 from semarflow_core.model.warp import pixel_grid, sample_at
 
 IGNORE = 255
@@ -42,6 +43,13 @@ class ARConfig:
     translate: float = 0.04          # fraction of width / height
     translate_between: float = 0.005
     hflip: bool = True
+    # departures from the release (docs/method.md, "AR self-supervision", "Release:"); the
+    # first value is this code's, the second the release's
+    flow_l1: str = "sum"                 # |du| + |dv| (sum) or their mean (mean)
+    affine_space: str = "pixels"         # pixels | normalised (release ranges, re-draws)
+    rotate_between_draw: str = "uniform"  # uniform in +-rotate_between | fixed_min (-it)
+    mask_resample: str = "nearest"       # nearest | bilinear
+    label_warp: str = "nearest"          # nearest (trainIds) | bilinear_onehot
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ARConfig:
@@ -90,10 +98,29 @@ class ARParams:
     noise: torch.Tensor       # B (std)
 
 
+def _rotation_between(u, cfg: ARConfig) -> torch.Tensor:
+    """The between-frame rotation: U(+-rotate_between), or always -rotate_between as the
+    release draws it (its range is passed with min = max)."""
+    if cfg.rotate_between_draw == "fixed_min":
+        return u(-cfg.rotate_between, -cfg.rotate_between)
+    if cfg.rotate_between_draw != "uniform":
+        raise ValueError(f"ar.rotate_between_draw must be uniform or fixed_min, got "
+                         f"{cfg.rotate_between_draw!r}")
+    return u(-cfg.rotate_between, cfg.rotate_between)
+
+
 def sample_params(b: int, h: int, w: int, cfg: ARConfig, gen: torch.Generator,
                   device: torch.device | str) -> ARParams:
     """Draw the random parameters of the AR transform for a batch of B pairs."""
     u = lambda lo, hi: _uniform(gen, b, lo, hi, device)  # noqa: E731
+    if cfg.affine_space == "normalised":
+        from training.affine_release import sample_normalised
+
+        t1, t2 = sample_normalised(b, h, w, cfg, gen, device, _rotation_between)
+        return _appearance_params(b, cfg, gen, device, t1, t2)
+    if cfg.affine_space != "pixels":
+        raise ValueError(f"ar.affine_space must be pixels or normalised, got "
+                         f"{cfg.affine_space!r}")
     zoom = u(*cfg.zoom)
     angle = u(-cfg.rotate, cfg.rotate)
     tx, ty = u(-cfg.translate, cfg.translate) * w, u(-cfg.translate, cfg.translate) * h
@@ -102,12 +129,20 @@ def sample_params(b: int, h: int, w: int, cfg: ARConfig, gen: torch.Generator,
     else:
         flip = torch.zeros(b, dtype=torch.bool, device=device)
     zoom2 = zoom * u(*cfg.zoom_between)
-    angle2 = angle + u(-cfg.rotate_between, cfg.rotate_between)
+    angle2 = angle + _rotation_between(u, cfg)
     tx2 = tx + u(-cfg.translate_between, cfg.translate_between) * w
     ty2 = ty + u(-cfg.translate_between, cfg.translate_between) * h
+    return _appearance_params(b, cfg, gen, device, _affine(zoom, angle, tx, ty, flip, h, w),
+                              _affine(zoom2, angle2, tx2, ty2, flip, h, w))
+
+
+def _appearance_params(b: int, cfg: ARConfig, gen: torch.Generator, device: torch.device | str,
+                       t1: torch.Tensor, t2: torch.Tensor) -> ARParams:
+    """The appearance draws after the spatial ones (the order keeps seeded runs as before)."""
+    u = lambda lo, hi: _uniform(gen, b, lo, hi, device)  # noqa: E731
     return ARParams(
-        t1=_affine(zoom, angle, tx, ty, flip, h, w),
-        t2=_affine(zoom2, angle2, tx2, ty2, flip, h, w),
+        t1=t1,
+        t2=t2,
         brightness=u(1 - cfg.brightness, 1 + cfg.brightness),
         contrast=u(1 - cfg.contrast, 1 + cfg.contrast),
         saturation=u(1 - cfg.saturation, 1 + cfg.saturation),
@@ -148,17 +183,21 @@ def transform_labels(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
 
 
 def transform_flow(flow: torch.Tensor, valid: torch.Tensor, t1: torch.Tensor,
-                   t2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                   t2: torch.Tensor, mask_resample: str = "nearest"
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """Transform a forward flow field and its validity mask as a correspondence field.
 
     flow: B x 2 x H x W (frame 1 -> frame 2), valid: B x 1 x H x W float (1 = valid).
-    Returns (flow', valid') of the transformed pair.
+    Returns (flow', valid') of the transformed pair. `mask_resample` "bilinear" resamples
+    the mask as the release does (soft at its edges), "nearest" keeps it binary.
     """
     b, _, h, w = flow.shape
     grid = pixel_grid(b, h, w, flow.device, flow.dtype)
     p = apply_affine(t1, grid)
     f = sample_at(flow, p, mode="bilinear", padding="border")
-    v = sample_at(valid.float(), p, mode="nearest", padding="zeros")
+    if mask_resample not in ("nearest", "bilinear"):
+        raise ValueError(f"ar.mask_resample must be nearest or bilinear, got {mask_resample!r}")
+    v = sample_at(valid.float(), p, mode=mask_resample, padding="zeros")
     q = apply_affine(torch.linalg.inv(t2), p + f)
     new_flow = q - grid
     new_valid = v * _inside(p, h, w) * _inside(q, h, w)
@@ -181,8 +220,8 @@ def _gaussian_blur(img: torch.Tensor, sigma: torch.Tensor, apply: torch.Tensor) 
     return out.view(b, c, h, w)
 
 
-def appearance(img: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.Tensor:
-    """Colour jitter, blur and additive noise (B x 3 x H x W in [0, 1])."""
+def jitter(img: torch.Tensor, prm: ARParams) -> torch.Tensor:
+    """Colour jitter and blur (B x 3 x H x W in [0, 1]), without the noise."""
     x = img * prm.brightness.view(-1, 1, 1, 1)
     gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
     x = (x - gray.mean((2, 3), keepdim=True)) * prm.contrast.view(-1, 1, 1, 1) + gray.mean(
@@ -190,20 +229,73 @@ def appearance(img: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.
     )
     gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
     x = (x - gray) * prm.saturation.view(-1, 1, 1, 1) + gray
-    x = _gaussian_blur(x.clamp(0, 1), prm.sigma, prm.blur)
+    return _gaussian_blur(x.clamp(0, 1), prm.sigma, prm.blur)
+
+
+def add_noise(x: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.Tensor:
+    """Additive Gaussian noise of the drawn std, clamped to [0, 1]."""
     noise = torch.randn(x.shape, generator=gen, device=x.device, dtype=x.dtype)
     return (x + noise * prm.noise.view(-1, 1, 1, 1).to(x.dtype)).clamp(0, 1)
 
 
+def appearance(img: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.Tensor:
+    """Colour jitter, blur and additive noise (B x 3 x H x W in [0, 1])."""
+    return add_noise(jitter(img, prm), prm, gen)
+
+
+def transform_labels_onehot(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """The release's label warp: one-hot maps (B x 19 x H x W) resampled bilinearly, so
+    class edges become soft; all zeros outside the frame (docs/method.md, "Inputs and
+    label maps", "Release:")."""
+    b, h, w = labels.shape
+    src = apply_affine(m, pixel_grid(b, h, w, labels.device, torch.float32))
+    return sample_at(one_hot_labels(labels), src, mode="bilinear", padding="zeros")
+
+
+def _warp_labels(sem: torch.Tensor | None, m: torch.Tensor, mode: str) -> torch.Tensor | None:
+    if sem is None:
+        return None
+    if mode == "nearest":
+        return transform_labels(sem, m)
+    if mode == "bilinear_onehot":
+        return transform_labels_onehot(sem, m)
+    raise ValueError(f"ar.label_warp must be nearest or bilinear_onehot, got {mode!r}")
+
+
 def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | None,
                  sem2: torch.Tensor | None, flow: torch.Tensor, valid: torch.Tensor,
-                 cfg: ARConfig, gen: torch.Generator) -> dict[str, torch.Tensor | None]:
-    """The full AR transform of a batch; returns img1, img2, sem1, sem2, flow, valid."""
+                 cfg: ARConfig, gen: torch.Generator,
+                 jitter_first: bool = False) -> dict[str, torch.Tensor | None]:
+    """The full AR transform of a batch; returns img1, img2, sem1, sem2, flow, valid.
+
+    sem1 / sem2 come back as trainId maps (`label_warp: nearest`) or as soft one-hot maps
+    B x 19 x H x W (`bilinear_onehot`). `jitter_first` jitters and blurs the frames before
+    the spatial warp, as the release's loader does, and also returns those unwarped frames
+    as ``jittered1`` / ``jittered2`` (the semantic augmentation's background with
+    `sem_aug.background: jittered`); the noise is added after the warp either way.
+    """
     b, _, h, w = img1.shape
     prm = sample_params(b, h, w, cfg, gen, img1.device)
-    i1 = appearance(transform_image(img1, prm.t1), prm, gen)
-    i2 = appearance(transform_image(img2, prm.t2), prm, gen)
-    s1 = transform_labels(sem1, prm.t1) if sem1 is not None else None
-    s2 = transform_labels(sem2, prm.t2) if sem2 is not None else None
-    f, v = transform_flow(flow, valid, prm.t1, prm.t2)
-    return {"img1": i1, "img2": i2, "sem1": s1, "sem2": s2, "flow": f, "valid": v}
+    out: dict[str, torch.Tensor | None] = {}
+    if jitter_first:
+        j1, j2 = jitter(img1, prm), jitter(img2, prm)
+        out["jittered1"], out["jittered2"] = j1, j2
+        i1 = add_noise(transform_image(j1, prm.t1), prm, gen)
+        i2 = add_noise(transform_image(j2, prm.t2), prm, gen)
+    else:
+        i1 = appearance(transform_image(img1, prm.t1), prm, gen)
+        i2 = appearance(transform_image(img2, prm.t2), prm, gen)
+    s1 = _warp_labels(sem1, prm.t1, cfg.label_warp)
+    s2 = _warp_labels(sem2, prm.t2, cfg.label_warp)
+    f, v = transform_flow(flow, valid, prm.t1, prm.t2, cfg.mask_resample)
+    out.update({"img1": i1, "img2": i2, "sem1": s1, "sem2": s2, "flow": f, "valid": v})
+    return out
+
+
+def jitter_pair(img1: torch.Tensor, img2: torch.Tensor, cfg: ARConfig, gen: torch.Generator
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both frames jittered and blurred with one draw per pair (the release's background
+    of the semantic augmentation when no AR pass runs in the same iteration)."""
+    b, _, h, w = img1.shape
+    prm = sample_params(b, h, w, cfg, gen, img1.device)
+    return jitter(img1, prm), jitter(img2, prm)

@@ -63,6 +63,11 @@ DEFAULTS: dict[str, Any] = {
         "betas": [0.9, 0.999],
         "weight_decay": 1.0e-6,
         "grad_clip": 10.0,
+        # departures from the release (docs/method.md, "Schedule", "Release:" (b), (c);
+        # training/optimizer.py): this code's values; the paper configs set the release's
+        "eps": 1.0e-8,                     # release 1e-7
+        "decay_biases": True,              # release false (biases without weight decay)
+        "reset_at_stage_switch": False,    # release true (a new Adam at each data stage)
         "ema_decay": 0.0,          # > 0: validate and export a moving average of the weights
         # list of {start, type: constant, lr} / {start, type: onecycle, max_lr, pct_start,
         # div_factor, final_div_factor}; a phase lasts until the next one (or `iters`)
@@ -78,6 +83,10 @@ DEFAULTS: dict[str, Any] = {
         "smooth_weight": 0.0,      # 75 for the ARFlow rows
         "smooth_alpha": 10.0,
         "with_backward": True,
+        # departures from the release (docs/method.md, "Occlusion", "Photometric loss"):
+        # this code's values; the release's are finest_downsampled and images
+        "occlusion_levels": "each",
+        "photometric_masking": "maps",
         # the first pass's photometric term (the paper's loss): weight and active iterations
         "photometric": {"weight": 1.0, "start": 0, "stop": None},
         # supervised multi-scale EPE on dense ground truth (synthetic data only): off in
@@ -105,6 +114,10 @@ DEFAULTS: dict[str, Any] = {
         "val_every": 5000,
         "val_max_pairs": 0,        # 0 = all
         "val_at_start": False,     # validate the starting weights too (iteration 0)
+        # departures from the release's validation (docs/method.md, "Evaluation"):
+        # this code's values; the release's are half_pixel and zero
+        "val_resize": "align_corners",
+        "val_empty_occ": "skip",
         "best_metric": "EPE_all",  # of the first validation set, lower is better
         "log_every": 50,
         "image_every": 1000,

@@ -144,6 +144,10 @@ class PhotometricConfig:
     smooth_alpha: float = 10.0
     with_backward: bool = True
     weights: PhotometricWeights = field(default_factory=PhotometricWeights)
+    # departures from the release (docs/method.md, "Occlusion" and "Photometric loss",
+    # "Release:"): this code's value first, the release's second
+    occlusion_levels: str = "each"      # each | finest_downsampled
+    masking: str = "maps"               # maps | images
 
     @classmethod
     def from_loss_section(cls, loss: dict, stage1: bool) -> PhotometricConfig:
@@ -153,6 +157,8 @@ class PhotometricConfig:
                    smooth_weight=float(loss["smooth_weight"]),
                    smooth_alpha=float(loss["smooth_alpha"]),
                    with_backward=bool(loss["with_backward"]),
+                   occlusion_levels=str(loss.get("occlusion_levels", "each")),
+                   masking=str(loss.get("photometric_masking", "maps")),
                    weights=PhotometricWeights(float(distances["l1"]), float(distances["ssim"]),
                                               float(distances["census"])))
 
@@ -169,6 +175,58 @@ def masked_photometric(
     if w.census:
         total = total + w.census * (census_distance(recon, img) * visible).mean()
     return total / (visible.mean() + 1e-7)
+
+
+def ssim_distance_valid(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """(1 - SSIM) / 2 on 3x3 windows without padding (a map 2 px smaller), clamped to
+    [0, 1]: the release's SSIM."""
+    c1, c2 = 0.01**2, 0.03**2
+    mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
+    sig_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
+    sig_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
+    sig_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    num = (2 * mu_x * mu_y + c1) * (2 * sig_xy + c2)
+    den = (mu_x * mu_x + mu_y * mu_y + c1) * (sig_x + sig_y + c2)
+    return torch.clamp((1 - num / den) / 2, 0, 1)
+
+
+def masked_photometric_images(
+    img: torch.Tensor, recon: torch.Tensor, visible: torch.Tensor, w: PhotometricWeights
+) -> torch.Tensor:
+    """The release's masking (docs/method.md, "Photometric loss", "Release:"): L1 map
+    masked, SSIM (unpadded) and census computed on the masked images, each averaged over
+    its elements, the sum divided by (mean of the mask + 1e-6)."""
+    total = img.new_zeros(())
+    if w.l1:
+        total = total + (w.l1 * (img - recon).abs() * visible).mean()
+    if w.ssim:
+        total = total + (w.ssim * ssim_distance_valid(recon * visible, img * visible)).mean()
+    if w.census:
+        total = total + (w.census * census_distance(recon * visible, img * visible)).mean()
+    return total / (visible.mean() + 1e-6)
+
+
+def _masked_term(masking: str):
+    if masking == "maps":
+        return masked_photometric
+    if masking == "images":
+        return masked_photometric_images
+    raise ValueError(f"loss.photometric_masking must be maps or images, got {masking!r}")
+
+
+def _level_visibility(f12: torch.Tensor, f21: torch.Tensor, occlusion: str, lvl: int,
+                      cfg: PhotometricConfig, finest: tuple[torch.Tensor, torch.Tensor] | None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both frames' masks at one output: the test on this output's flows (`each`), or the
+    finest output's masks nearest-downsampled (`finest_downsampled`, the release)."""
+    if cfg.occlusion_levels == "each" or lvl == 0:
+        return visibility(f12, f21, occlusion), visibility(f21, f12, occlusion)
+    if cfg.occlusion_levels != "finest_downsampled":
+        raise ValueError("loss.occlusion_levels must be each or finest_downsampled, got "
+                         f"{cfg.occlusion_levels!r}")
+    size = tuple(f12.shape[-2:])
+    return (F.interpolate(finest[0], size, mode="nearest"),
+            F.interpolate(finest[1], size, mode="nearest"))
 
 
 def photometric_loss(
@@ -191,6 +249,8 @@ def photometric_loss(
     photo = img1.new_zeros(())
     smooth = img1.new_zeros(())
     parts: dict[str, torch.Tensor] = {}
+    term_fn = _masked_term(cfg.masking)
+    finest = None
     for lvl, (f12, f21) in enumerate(zip(flows_fw, flows_bw)):
         weight = cfg.level_weights[lvl] if lvl < len(cfg.level_weights) else 0.0
         need_smooth = lvl == 0 and cfg.smooth_weight > 0
@@ -199,13 +259,14 @@ def photometric_loss(
         f12, f21 = f12.float(), f21.float()
         size = tuple(f12.shape[-2:])
         i1, i2 = resize_area(img1, size), resize_area(img2, size)
-        vis1, vis2 = visibility(f12, f21, occlusion), visibility(f21, f12, occlusion)
+        vis1, vis2 = _level_visibility(f12, f21, occlusion, lvl, cfg, finest)
         if lvl == 0:
             parts["visible1"], parts["visible2"] = vis1, vis2
+            finest = (vis1, vis2)
         if weight:
-            term = masked_photometric(i1, warp(i2, f12), vis1, cfg.weights)
+            term = term_fn(i1, warp(i2, f12), vis1, cfg.weights)
             if cfg.with_backward:
-                term = (term + masked_photometric(i2, warp(i1, f21), vis2, cfg.weights)) / 2
+                term = (term + term_fn(i2, warp(i1, f21), vis2, cfg.weights)) / 2
             photo = photo + weight * term
         if need_smooth:
             s = float(min(size))
@@ -225,11 +286,19 @@ def masked_flow_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor)
     return (d * mask).sum() / (mask.sum() + 1e-7)
 
 
-def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+def ar_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
+            components: str = "sum") -> torch.Tensor:
     """l_ar (and l_aug) of docs/method.md, "AR self-supervision": sum(mask' |F' - U'|_1) /
     sum(mask') between the second (third) pass's output 0 `pred` and the transformed
-    first-pass flow `target`, which is detached."""
-    return masked_flow_l1(pred, target.detach(), valid)
+    first-pass flow `target`, which is detached. `components` "mean" is the release's
+    form, mean(|F' - U'| mask') / (mean(mask') + 1e-7) over both components, i.e. half
+    the sum's value ("Release:" (a))."""
+    if components == "sum":
+        return masked_flow_l1(pred, target.detach(), valid)
+    if components != "mean":
+        raise ValueError(f"ar.flow_l1 must be sum or mean, got {components!r}")
+    d = (pred.float() - target.detach().float()).abs()
+    return (d * valid).mean() / (valid.mean() + 1e-7)
 
 
 # ------------------------------------------------------------------ supervised loss

@@ -51,6 +51,14 @@ class SemAugConfig:
     pole_window: float = 200
     pole_fraction: float = 0.1
     reference_size: tuple[int, int] = REFERENCE_SIZE
+    # departures from the release (docs/method.md, "Semantic augmentation and the occluder
+    # cache", "Release:"): this code's value first, the release's second
+    background: str = "plain"            # (a) plain | jittered (the AR pass's jitter)
+    vehicles_cached: str = "all"         # (b) all | one_random (one per image)
+    entry_draw: str = "independent"      # (c) independent | distinct (B distinct entries)
+    frame2_blend: str = "threshold"      # (d) threshold | soft
+    sky_only_pass: bool = True           # (e) true | false (needs a full class cache)
+    box_size: str = "count"              # (f) count (pixels, inclusive) | extent (max - min)
     classes: tuple[str, ...] = field(init=False, default=())
 
     def __post_init__(self) -> None:
@@ -75,6 +83,16 @@ class Cutout:
     mask: np.ndarray
 
 
+def _box_test(mode: str):
+    """Box-size rule: `count` = pixels covered, bounds inclusive; `extent` = the release's
+    max - min (one less), bounds strict."""
+    if mode == "count":
+        return lambda n, lo, hi: lo <= n <= hi
+    if mode == "extent":
+        return lambda n, lo, hi: lo < n - 1 < hi
+    raise ValueError(f"sem_aug.box_size must be count or extent, got {mode!r}")
+
+
 def find_vehicles(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
     """Vehicle cutouts of one H x W trainId map (paper's box size and fill rules)."""
     h, w = sem.shape
@@ -84,11 +102,12 @@ def find_vehicles(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
         return []
     n, labels, stats, _ = cv2.connectedComponentsWithStats(veh, connectivity=8)
     out = []
+    fits = _box_test(cfg.box_size)
     for i in range(1, n):
         x0, y0, bw, bh, area = (int(v) for v in stats[i])
-        if not (cfg.vehicle_width[0] * sx <= bw <= cfg.vehicle_width[1] * sx):
+        if not fits(bw, cfg.vehicle_width[0] * sx, cfg.vehicle_width[1] * sx):
             continue
-        if not (cfg.vehicle_height[0] * sy <= bh <= cfg.vehicle_height[1] * sy):
+        if not fits(bh, cfg.vehicle_height[0] * sy, cfg.vehicle_height[1] * sy):
             continue
         if area <= cfg.vehicle_fill * bw * bh:
             continue
@@ -167,7 +186,7 @@ class OccluderCache:
         sem_np = sem1.detach().to("cpu", torch.uint8).numpy()
         added = 0
         for b in range(sem_np.shape[0]):
-            for cut in find_objects(sem_np[b], cfg):
+            for cut in self._cutouts(sem_np[b], cfg, gen):
                 if cut.cls not in self.entries:
                     continue
                 h, w = cut.mask.shape
@@ -186,6 +205,37 @@ class OccluderCache:
                 self.push(cut.cls, entry, gen)
                 added += 1
         return added
+
+    @staticmethod
+    def _cutouts(sem: np.ndarray, cfg: SemAugConfig, gen: torch.Generator) -> list[Cutout]:
+        """The objects of one map that are cached: every accepted one (`vehicles_cached:
+        all`), or one random vehicle and the pole group (`one_random`, the release)."""
+        found = find_objects(sem, cfg)
+        if cfg.vehicles_cached == "all":
+            return found
+        if cfg.vehicles_cached != "one_random":
+            raise ValueError("sem_aug.vehicles_cached must be all or one_random, got "
+                             f"{cfg.vehicles_cached!r}")
+        vehicles = [c for c in found if c.cls == "vehicle"]
+        others = [c for c in found if c.cls != "vehicle"]
+        if len(vehicles) > 1:
+            pick = int(torch.randint(0, len(vehicles), (1,), generator=gen, device=gen.device))
+            vehicles = [vehicles[pick]]
+        return vehicles + others
+
+    def sample_batch(self, cls: str, b: int, mode: str, gen: torch.Generator
+                     ) -> list[dict[str, torch.Tensor]]:
+        """One entry per image: drawn independently (repeats possible) or, as the release,
+        b distinct entries (`entry_draw: distinct`)."""
+        if mode == "independent":
+            return [self.sample(cls, gen) for _ in range(b)]
+        if mode != "distinct":
+            raise ValueError(f"sem_aug.entry_draw must be independent or distinct, got {mode!r}")
+        items = self.entries[cls]
+        if b > len(items):
+            raise ValueError(f"sem_aug.entry_draw distinct needs cache_size >= batch ({b})")
+        idx = torch.randperm(len(items), generator=gen, device=gen.device)[:b]
+        return [items[int(i)] for i in idx]
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -224,6 +274,19 @@ def _paste_canvas(entries: list[dict[str, torch.Tensor] | None], h: int, w: int,
     return img, sem, mask
 
 
+def _slot_entries(cache: OccluderCache, orders: list[list[str]], slot: int, mode: str,
+                  gen: torch.Generator) -> list[dict[str, torch.Tensor]]:
+    """The entries pasted in one slot: image i gets class orders[i][slot]."""
+    if mode == "independent":
+        return [cache.sample(order[slot], gen) for order in orders]
+    out: list[dict[str, torch.Tensor] | None] = [None] * len(orders)
+    for cls in dict.fromkeys(order[slot] for order in orders):
+        who = [i for i, order in enumerate(orders) if order[slot] == cls]
+        for i, e in zip(who, cache.sample_batch(cls, len(who), mode, gen)):
+            out[i] = e
+    return out  # type: ignore[return-value]
+
+
 def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
                      sem2: torch.Tensor, flow: torch.Tensor, noc: torch.Tensor,
                      cache: OccluderCache, cfg: SemAugConfig,
@@ -235,7 +298,7 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
     sem2 (augmented), flow (target), valid (loss mask) and objects (pasted mask, frame 1).
     """
     ready = [c for c in cfg.classes if cache.ready(c)]
-    if not ready and not cfg.sky:
+    if not ready and (not cfg.sky or not cfg.sky_only_pass):
         return None
     b, _, h, w = img1.shape
     dev = img1.device
@@ -251,11 +314,13 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
         target = torch.where(sky, target * 0.5, target)
         extra = torch.maximum(extra, sky.float())
     # per image a random order of the ready classes
+    # (`entry_draw: distinct`, the release: one order for the whole batch)
     orders = [[ready[j] for j in torch.randperm(len(ready), generator=gen, device=gen.device)]
-              for _ in range(b)]
+              for _ in range(b if cfg.entry_draw == "independent" else 1)] * (
+                  1 if cfg.entry_draw == "independent" else b)
     grid = pixel_grid(b, h, w, dev, torch.float32)
     for slot in range(len(ready)):
-        entries = [cache.sample(orders[i][slot], gen) for i in range(b)]
+        entries = _slot_entries(cache, orders, slot, cfg.entry_draw, gen)
         scale = cfg.scale_range[0] + (cfg.scale_range[1] - cfg.scale_range[0]) * torch.rand(
             b, generator=gen, device=gen.device)
         sign = torch.where(torch.rand(b, generator=gen, device=gen.device) < cfg.reverse_prob,
@@ -270,8 +335,14 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
         w_mask = sample_at(c_mask, src, padding="zeros")
         w_img = sample_at(c_img, src, padding="zeros")  # premultiplied by the mask
         w_sem = sample_at(c_sem, src, mode="nearest", padding="zeros")
+        if cfg.frame2_blend == "soft":  # the release: the bilinear mask blends the colours
+            img2 = (w_img + (1 - w_mask) * img2).clamp(0, 1)
+        elif cfg.frame2_blend != "threshold":
+            raise ValueError(f"sem_aug.frame2_blend must be threshold or soft, got "
+                             f"{cfg.frame2_blend!r}")
         m2 = w_mask >= 0.5
-        img2 = torch.where(m2, w_img / w_mask.clamp(min=1e-6), img2).clamp(0, 1)
+        if cfg.frame2_blend == "threshold":
+            img2 = torch.where(m2, w_img / w_mask.clamp(min=1e-6), img2).clamp(0, 1)
         s2 = torch.where(m2[:, 0], w_sem[:, 0].round().to(s2.dtype), s2)
         target = torch.where(m1, motion.view(b, 2, 1, 1).expand(b, 2, h, w), target)
         objects = torch.maximum(objects, m1.float())

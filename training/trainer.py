@@ -38,7 +38,7 @@ from semarflow_core.errors import CheckpointError, InputError, TrainingError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.model import build_model, one_hot_labels
 from training import distributed as dist_utils
-from training.augment import ARConfig, ar_transform
+from training.augment import ARConfig, ar_transform, jitter_pair
 from training.config import save_config, section_kwargs
 from training.datasets import build_dataset
 from training.graceful_stop import StopRequests, ignore_in_worker
@@ -53,6 +53,7 @@ from training.losses import (
     total_loss,
     visibility,
 )
+from training.optimizer import build_adam, resets_at
 from training.rng_state import capture_rng, reseed, restore_rng
 from training.run_setup import model_config, resolve_amp, resolve_device, stream_augment
 from training.schedule import lr_at
@@ -103,14 +104,14 @@ class Trainer:
         o = cfg["optim"]
         # the moving average of the weights that is validated and exported (weight_average.py)
         self.ema = WeightEMA(self.model, float(o["ema_decay"])) if o["ema_decay"] else None
-        self.optimizer = torch.optim.Adam(
-            self.model.parameters(), lr=lr_at(0, o["lr"], self.schedule_iters),
-            betas=tuple(o["betas"]), weight_decay=float(o["weight_decay"]))
+        self.optimizer = build_adam(self.model, o, lr_at(0, o["lr"], self.schedule_iters))
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(seed * 1000 + self.rank + 1)
         self.ar_cfg = ARConfig.from_dict(section_kwargs(cfg["ar"], ARConfig))
         self.aug_cfg = SemAugConfig.from_dict(section_kwargs(cfg["sem_aug"], SemAugConfig))
         self.cache = OccluderCache(self.aug_cfg.classes, self.aug_cfg.cache_size, self.device)
+        # sem_aug.background: jittered (the release): the AR pass's jittered, unwarped frames
+        self._jittered_background = self.aug_cfg.background == "jittered"
         self.loss_weights = LossWeights.from_config(cfg)
         amp = resolve_amp(cfg["run"]["amp"], self.device)
         self.amp = amp
@@ -203,8 +204,12 @@ class Trainer:
 
     # ------------------------------------------------------------------------ one step
     def _one_hot(self, sem: torch.Tensor | None) -> torch.Tensor | None:
-        """The network's semantic input: one-hot maps for models that take semantics."""
-        return one_hot_labels(sem) if self.mcfg.uses_semantics and sem is not None else None
+        """The network's semantic input: one-hot maps for models that take semantics (maps
+        that are one-hot already, the AR pass's soft ones with `ar.label_warp:
+        bilinear_onehot`, go in as they are)."""
+        if not self.mcfg.uses_semantics or sem is None:
+            return None
+        return sem.float() if sem.dim() == 4 else one_hot_labels(sem)
 
     def _autocast(self):
         if self.amp_dtype is None:
@@ -265,11 +270,16 @@ class Trainer:
         self._vis = {"img1": img1[:1], "flow": flow0[:1], "occ": 1 - visible[:1]}
 
         # 2. AR pass: the transformed pair against the transformed first-pass flow
+        background = None  # the semantic augmentation's frames when they are the jittered ones
         if on.ar:
             t1 = time.perf_counter()
-            tr = ar_transform(img1, img2, sem1, sem2, flow0, visible, self.ar_cfg, self.gen)
+            tr = ar_transform(img1, img2, sem1, sem2, flow0, visible, self.ar_cfg, self.gen,
+                              jitter_first=self._jittered_background)
             out2 = self._forward(tr["img1"], tr["img2"], tr["sem1"], tr["sem2"])
-            terms["ar"] = ar_loss(out2["flows_fw"][0], tr["flow"], tr["valid"])
+            terms["ar"] = ar_loss(out2["flows_fw"][0], tr["flow"], tr["valid"],
+                                  self.ar_cfg.flow_l1)
+            if self._jittered_background:
+                background = (tr["jittered1"], tr["jittered2"])
             logs["loss/ar"] = float(terms["ar"].detach())
             logs["occ/ar_valid"] = float(tr["valid"].mean())
             self._vis["ar_img1"] = tr["img1"][:1]
@@ -279,14 +289,18 @@ class Trainer:
         # 3. semantic augmentation: cached objects pasted in, then this batch's are cached
         if on.aug:
             t1 = time.perf_counter()
-            aug = semantic_augment(img1, img2, sem1, sem2, flow0, visible, self.cache,
+            if self._jittered_background and background is None:
+                background = jitter_pair(img1, img2, self.ar_cfg, self.gen)
+            bg1, bg2 = background or (img1, img2)
+            aug = semantic_augment(bg1, bg2, sem1, sem2, flow0, visible, self.cache,
                                    self.aug_cfg, self.gen)
             if aug is not None:
                 out3 = self._forward(aug["img1"], aug["img2"], aug["sem1"], aug["sem2"])
-                terms["aug"] = ar_loss(out3["flows_fw"][0], aug["flow"], aug["valid"])
+                terms["aug"] = ar_loss(out3["flows_fw"][0], aug["flow"], aug["valid"],
+                                       self.ar_cfg.flow_l1)
                 logs["loss/aug"] = float(terms["aug"].detach())
                 self._vis["aug_img1"] = aug["img1"][:1]
-            self.cache.add_batch(img1, sem1, flow0, self.aug_cfg, self.gen)
+            self.cache.add_batch(bg1, sem1, flow0, self.aug_cfg, self.gen)
             for cls in self.cache.classes:
                 logs[f"cache/{cls}"] = float(self.cache.size(cls))
             self._sync()
@@ -322,6 +336,8 @@ class Trainer:
         learning rate; returns (learning rate, gradient norm before clipping)."""
         optim = self.cfg["optim"]
         lr = lr_at(self.iteration, optim["lr"], self.schedule_iters)
+        if resets_at(optim, [int(st.get("start", 0)) for st in self.stages], self.iteration):
+            self.optimizer = build_adam(self.model, optim, lr)  # the release: fresh moments
         for g in self.optimizer.param_groups:
             g["lr"] = lr
         self.optimizer.zero_grad(set_to_none=True)
@@ -453,8 +469,10 @@ class Trainer:
     # ---------------------------------------------------------------------- validation
     def validate(self) -> dict[str, Any]:
         """Metrics (semarflow_core.metrics) on every validation set; keys 'name/metric'."""
+        r = self.cfg["run"]
         return evaluate_sets(self.exported_model, self.val_sets, self.device, self._autocast,
-                             self._one_hot, int(self.cfg["run"]["val_max_pairs"]))
+                             self._one_hot, int(r["val_max_pairs"]), r["val_resize"],
+                             r["val_empty_occ"])
 
     def _validate_and_track(self, it: int) -> None:
         if not self.is_main or not self.val_sets:

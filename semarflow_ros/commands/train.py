@@ -29,6 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a config key (YAML value); "
                         "repeatable, e.g. --set optim.batch_size=2")
+    parser.add_argument("--dry-run", "--print-config", dest="dry_run", action="store_true",
+                        help="print the resolved config, every key with where its value came "
+                        "from (default / config file / --set) and the release switches, then "
+                        "exit without creating anything")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +49,14 @@ def run(args: argparse.Namespace) -> int:
     if args.force and args.resume:
         raise InputError("--force starts a new run (moving an earlier one aside); it cannot "
                          "be combined with --resume")
+    if args.dry_run:
+        from pathlib import Path
+
+        from training.config_report import report
+
+        print(report(Path(args.resume) / "config.yaml" if args.resume else args.config,
+                     args.overrides))
+        return 0
     cfg = None if args.resume else load_config(args.config, args.overrides)
     result = run_training(cfg, out=args.out, resume=args.resume, max_iters=args.max_iters,
                           overrides=args.overrides if args.resume else None, force=args.force)

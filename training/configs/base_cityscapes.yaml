@@ -1,8 +1,10 @@
 # SemARFlow trained on Cityscapes sequences, evaluated on KITTI-2015 train (Table 6).
 # Pairs of every other frame of leftImg8bit_sequence/train (83.3k), bottom 25 % cropped,
-# resized to 256 x 704. "All other settings as for KITTI": the same 200k-iteration schedule
-# (fixed lr 2e-4, OneCycle 4e-4 over the second half), on the one dataset.
-base: base_kitti.yaml
+# resized to 256 x 704. "All other settings as for KITTI", with the release's switches
+# (base_kitti_release.yaml); as in the release, with its single dataset the OneCycle schedule
+# (max 4e-4, 5 % warm-up from max / 25) spans all 200k iterations (docs/method.md,
+# "Schedule", "Release:" (d)).
+base: base_kitti_release.yaml
 name: cityscapes
 data:
   size: [256, 704]
@@ -23,3 +25,6 @@ data:
       root: datasets/kitti2015/training
       semantic_root: datasets/kitti2015_semantic/training
       label_format: labelid
+optim:
+  lr:
+    - {start: 0, type: onecycle, max_lr: 4.0e-4, pct_start: 0.05}
