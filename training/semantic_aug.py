@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 import torch
 
-from semarflow_core.labels import POLES, SKY, VEHICLES
+from semarflow_core.labels import NUM_CLASSES, POLES, SKY, VEHICLES
+from semarflow_core.model import one_hot_labels
 from semarflow_core.model.warp import pixel_grid, sample_at, warp
 
 REFERENCE_SIZE = (256, 832)
@@ -142,6 +143,35 @@ def find_objects(sem: np.ndarray, cfg: SemAugConfig) -> list[Cutout]:
     return found
 
 
+def make_entry(img: torch.Tensor, sem: torch.Tensor, flow: torch.Tensor, cut: Cutout,
+               device: torch.device, soft: bool = False) -> dict[str, torch.Tensor]:
+    """The cache entry of one cutout of a frame (img 3 x H x W [0, 1], sem H x W, first-pass
+    flow 2 x H x W): uint8 image and label crops of the box, the mask, the box position and
+    the mean flow over the mask. With `soft` (`frame2_blend: soft`) it also keeps the frame
+    around the box, one pixel wider on each side, unmasked and in float ("img_margin",
+    "sem_margin", "pos_margin"): the release blends frame 2 with the bilinearly shifted full
+    frame, whose pixels next to the object enter at the mask's soft edge."""
+    h, w = cut.mask.shape
+    ys, xs = slice(cut.y0, cut.y0 + h), slice(cut.x0, cut.x0 + w)
+    mask = torch.from_numpy(cut.mask).to(device)
+    fcrop = flow[:, ys, xs].detach().float().to(device)
+    entry = {
+        "img": (img[:, ys, xs].detach().clamp(0, 1) * 255).round().to(device, torch.uint8),
+        "sem": sem[ys, xs].detach().to(device, torch.uint8),
+        "mask": mask,
+        "pos": torch.tensor([cut.y0, cut.x0], dtype=torch.long),
+        "flow": (fcrop * mask).sum((1, 2)) / mask.sum().clamp(min=1),
+    }
+    if soft:
+        big_h, big_w = sem.shape[-2:]
+        y0, x0 = max(cut.y0 - 1, 0), max(cut.x0 - 1, 0)
+        y1, x1 = min(cut.y0 + h + 1, big_h), min(cut.x0 + w + 1, big_w)
+        entry["img_margin"] = img[:, y0:y1, x0:x1].detach().float().to(device)
+        entry["sem_margin"] = sem[y0:y1, x0:x1].detach().to(device, torch.uint8)
+        entry["pos_margin"] = torch.tensor([y0, x0], dtype=torch.long)
+    return entry
+
+
 class OccluderCache:
     """Per-class cache of cutouts with random replacement, kept on one device."""
 
@@ -189,19 +219,8 @@ class OccluderCache:
             for cut in self._cutouts(sem_np[b], cfg, gen):
                 if cut.cls not in self.entries:
                     continue
-                h, w = cut.mask.shape
-                ys, xs = slice(cut.y0, cut.y0 + h), slice(cut.x0, cut.x0 + w)
-                mask = torch.from_numpy(cut.mask).to(self.device)
-                fcrop = flow[b, :, ys, xs].detach().float().to(self.device)
-                mean_flow = (fcrop * mask).sum((1, 2)) / mask.sum().clamp(min=1)
-                entry = {
-                    "img": (img1[b, :, ys, xs].detach().clamp(0, 1) * 255).round()
-                    .to(self.device, torch.uint8),
-                    "sem": sem1[b, ys, xs].detach().to(self.device, torch.uint8),
-                    "mask": mask,
-                    "pos": torch.tensor([cut.y0, cut.x0], dtype=torch.long),
-                    "flow": mean_flow,
-                }
+                entry = make_entry(img1[b], sem1[b], flow[b], cut, self.device,
+                                   soft=cfg.frame2_blend == "soft")
                 self.push(cut.cls, entry, gen)
                 added += 1
         return added
@@ -287,11 +306,84 @@ def _slot_entries(cache: OccluderCache, orders: list[list[str]], slot: int, mode
     return out  # type: ignore[return-value]
 
 
+def _margin_canvas(entries: list[dict[str, torch.Tensor]], h: int, w: int,
+                   device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The unmasked frame around each cutout on empty canvases: img B x 3, one-hot B x 19."""
+    b = len(entries)
+    img = torch.zeros(b, 3, h, w, device=device)
+    sem = torch.zeros(b, NUM_CLASSES, h, w, device=device)
+    for i, e in enumerate(entries):
+        y0, x0 = (int(v) for v in e["pos_margin"])
+        ch, cw = e["sem_margin"].shape
+        img[i, :, y0:y0 + ch, x0:x0 + cw] = e["img_margin"].to(device)
+        sem[i, :, y0:y0 + ch, x0:x0 + cw] = one_hot_labels(e["sem_margin"][None].to(device))[0]
+    return img, sem
+
+
+@dataclass
+class PassSample:
+    """The third pass's sample while objects are pasted into it (B x C x H x W tensors;
+    sem2 is a trainId map, or soft one-hot B x 19 after a `frame2_blend: soft` paste)."""
+
+    img1: torch.Tensor
+    img2: torch.Tensor
+    sem1: torch.Tensor
+    sem2: torch.Tensor
+    target: torch.Tensor
+    objects: torch.Tensor
+    objects2: torch.Tensor
+
+
+def paste_slot(st: PassSample, entries: list[dict[str, torch.Tensor]], motion: torch.Tensor,
+               cfg: SemAugConfig) -> None:
+    """Paste one cache entry per image (`entries`) into `st`: at its place in frame 1, moved
+    by `motion` (B x 2) in frame 2; the target flow inside the frame-1 object is the motion."""
+    b, _, h, w = st.img1.shape
+    dev = st.img1.device
+    c_img, c_sem, c_mask = _paste_canvas(entries, h, w, dev)
+    m1 = c_mask > 0.5
+    # frame 2: the canvas translated by the motion: out(x) = canvas(x - motion)
+    src = pixel_grid(b, h, w, dev, torch.float32) - motion.view(b, 2, 1, 1)
+    w_mask = sample_at(c_mask, src, padding="zeros")
+    m2 = w_mask >= 0.5
+    if cfg.frame2_blend == "soft":  # the release: the shifted frame blended by the soft mask
+        full_img, full_sem = _margin_canvas(entries, h, w, dev)
+        st.img1 = torch.where(m1, full_img, st.img1)
+        st.img2 = w_mask * sample_at(full_img, src) + (1 - w_mask) * st.img2
+        s2 = one_hot_labels(st.sem2) if st.sem2.dim() == 3 else st.sem2
+        st.sem2 = w_mask * sample_at(full_sem, src) + (1 - w_mask) * s2
+    elif cfg.frame2_blend == "threshold":
+        st.img1 = torch.where(m1, c_img, st.img1)
+        w_img = sample_at(c_img, src, padding="zeros")  # premultiplied by the mask
+        w_sem = sample_at(c_sem, src, mode="nearest", padding="zeros")
+        st.img2 = torch.where(m2, w_img / w_mask.clamp(min=1e-6), st.img2).clamp(0, 1)
+        st.sem2 = torch.where(m2[:, 0], w_sem[:, 0].round().to(st.sem2.dtype), st.sem2)
+    else:
+        raise ValueError(f"sem_aug.frame2_blend must be threshold or soft, got "
+                         f"{cfg.frame2_blend!r}")
+    st.sem1 = torch.where(m1[:, 0], c_sem[:, 0].round().to(st.sem1.dtype), st.sem1)
+    st.target = torch.where(m1, motion.view(b, 2, 1, 1).expand(b, 2, h, w), st.target)
+    st.objects = torch.maximum(st.objects, m1.float())
+    st.objects2 = torch.maximum(st.objects2, m2.float())
+
+
+def _draw_motion(entries: list[dict[str, torch.Tensor]], cfg: SemAugConfig,
+                 gen: torch.Generator, device: torch.device) -> torch.Tensor:
+    """Each entry's mean flow x U(scale_range), negated with p = reverse_prob (B x 2)."""
+    b = len(entries)
+    scale = cfg.scale_range[0] + (cfg.scale_range[1] - cfg.scale_range[0]) * torch.rand(
+        b, generator=gen, device=gen.device)
+    sign = torch.where(torch.rand(b, generator=gen, device=gen.device) < cfg.reverse_prob,
+                       -1.0, 1.0)
+    return torch.stack([e["flow"].to(device) for e in entries]) * (scale * sign).to(device)[:, None]
+
+
 def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
                      sem2: torch.Tensor, flow: torch.Tensor, noc: torch.Tensor,
                      cache: OccluderCache, cfg: SemAugConfig,
                      gen: torch.Generator) -> dict[str, torch.Tensor] | None:
-    """Build the third-pass sample, or None when no class is enabled/ready and no sky.
+    """Build the third-pass sample, or None when no class is enabled/ready and no sky (or,
+    with `sky_only_pass: false`, no class is ready).
 
     img*: B x 3 x H x W [0, 1]; sem*: B x H x W trainIds; flow: first-pass forward flow
     B x 2 x H x W; noc: its non-occlusion mask B x 1 x H x W. Returns img1, img2, sem1,
@@ -302,58 +394,35 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
         return None
     b, _, h, w = img1.shape
     dev = img1.device
-    img1, img2 = img1.clone(), img2.clone()
-    s1, s2 = sem1.clone(), sem2.clone()
     target = flow.detach().float().clone()
     noc = noc.float()
-    objects = torch.zeros(b, 1, h, w, device=dev)
-    objects2 = torch.zeros(b, 1, h, w, device=dev)
     extra = torch.zeros(b, 1, h, w, device=dev)  # always supervised (sky)
     if cfg.sky:
         sky = (sem1 == SKY).unsqueeze(1)
         target = torch.where(sky, target * 0.5, target)
         extra = torch.maximum(extra, sky.float())
+    st = PassSample(img1.clone(), img2.clone(), sem1.clone(), sem2.clone(), target,
+                    torch.zeros(b, 1, h, w, device=dev), torch.zeros(b, 1, h, w, device=dev))
     # per image a random order of the ready classes
     # (`entry_draw: distinct`, the release: one order for the whole batch)
     orders = [[ready[j] for j in torch.randperm(len(ready), generator=gen, device=gen.device)]
               for _ in range(b if cfg.entry_draw == "independent" else 1)] * (
                   1 if cfg.entry_draw == "independent" else b)
-    grid = pixel_grid(b, h, w, dev, torch.float32)
     for slot in range(len(ready)):
         entries = _slot_entries(cache, orders, slot, cfg.entry_draw, gen)
-        scale = cfg.scale_range[0] + (cfg.scale_range[1] - cfg.scale_range[0]) * torch.rand(
-            b, generator=gen, device=gen.device)
-        sign = torch.where(torch.rand(b, generator=gen, device=gen.device) < cfg.reverse_prob,
-                           -1.0, 1.0)
-        motion = torch.stack([e["flow"].to(dev) for e in entries]) * (scale * sign).to(dev)[:, None]
-        c_img, c_sem, c_mask = _paste_canvas(entries, h, w, dev)
-        m1 = c_mask > 0.5
-        img1 = torch.where(m1, c_img, img1)
-        s1 = torch.where(m1[:, 0], c_sem[:, 0].round().to(s1.dtype), s1)
-        # frame 2: the canvas translated by the motion: out(x) = canvas(x - motion)
-        src = grid - motion.view(b, 2, 1, 1)
-        w_mask = sample_at(c_mask, src, padding="zeros")
-        w_img = sample_at(c_img, src, padding="zeros")  # premultiplied by the mask
-        w_sem = sample_at(c_sem, src, mode="nearest", padding="zeros")
-        if cfg.frame2_blend == "soft":  # the release: the bilinear mask blends the colours
-            img2 = (w_img + (1 - w_mask) * img2).clamp(0, 1)
-        elif cfg.frame2_blend != "threshold":
-            raise ValueError(f"sem_aug.frame2_blend must be threshold or soft, got "
-                             f"{cfg.frame2_blend!r}")
-        m2 = w_mask >= 0.5
-        if cfg.frame2_blend == "threshold":
-            img2 = torch.where(m2, w_img / w_mask.clamp(min=1e-6), img2).clamp(0, 1)
-        s2 = torch.where(m2[:, 0], w_sem[:, 0].round().to(s2.dtype), s2)
-        target = torch.where(m1, motion.view(b, 2, 1, 1).expand(b, 2, h, w), target)
-        objects = torch.maximum(objects, m1.float())
-        objects2 = torch.maximum(objects2, m2.float())
+        paste_slot(st, entries, _draw_motion(entries, cfg, gen, dev), cfg)
+    return finish_sample(st, noc, extra, cfg)
+
+
+def finish_sample(st: PassSample, noc: torch.Tensor, extra: torch.Tensor,
+                  cfg: SemAugConfig) -> dict[str, torch.Tensor]:
+    """The third pass's inputs, target and loss mask once every object is pasted."""
     if cfg.loss_on_new_occ_only:
         # frame-1 background pixels whose correspondence is now covered by a pasted object
-        covered = warp(objects2, target, padding="zeros")
-        new_occ = (covered > 0.5).float() * (1 - objects) * noc
-        valid = torch.maximum(torch.maximum(objects, new_occ), extra)
+        covered = warp(st.objects2, st.target, padding="zeros")
+        new_occ = (covered > 0.5).float() * (1 - st.objects) * noc
+        valid = torch.maximum(torch.maximum(st.objects, new_occ), extra)
     else:
-        valid = torch.maximum(torch.maximum(noc, objects), extra)
-    return {"img1": img1, "img2": img2, "sem1": s1, "sem2": s2, "flow": target,
-            "valid": valid, "objects": objects}
-
+        valid = torch.maximum(torch.maximum(noc, st.objects), extra)
+    return {"img1": st.img1, "img2": st.img2, "sem1": st.sem1, "sem2": st.sem2,
+            "flow": st.target, "valid": valid, "objects": st.objects}
