@@ -6,7 +6,7 @@ fraction of nearly flat pixels (gradient under 4 grey levels), the slope of the 
 averaged power spectrum (natural images: about -2), local contrast (std in 9 x 9
 windows) and chroma (max - min channel). A flow network learns matching from texture, so
 a generator whose frames are flatter than the real ones teaches a precision that does not
-transfer (docs/results.md, "The long run curve").
+transfer (docs/history.md, "Why the real pairs stall").
 
     python benchmarks/image_statistics.py ../shared/data/kitti2012_flow_sample/training/image_0 \
         runs/synth_cache/semarflow-synth-2 runs/synth-val/image_2 --limit 40

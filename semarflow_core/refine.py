@@ -11,7 +11,7 @@ motions. Two refiners start from the network's flow:
   Unbounded, DIS drifts in occluded and textureless regions (synth-val EPE 9.1 -> 11.8 on
   the dev pairs); the bound keeps the network's answer there and lets DIS fix the
   small errors that make up most of the Fl outliers. The bound was chosen on synth-val's
-  first 50 pairs (docs/results.md, "Refinement at the image resolution").
+  first 50 pairs (docs/history.md, "Choosing the DIS bound").
 
 Both are off by default (`refine="none"`): they cost 0.1-0.25 s per pair on one CPU
 thread, as much as the network itself on the default path."""

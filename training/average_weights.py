@@ -3,7 +3,7 @@
     python -m training.average_weights A.pt B.pt [...] --out MEAN.pt
 
 At a high learning rate consecutive checkpoints of one run scatter around the run's
-trend; their mean is often better than each (docs/results.md, "Weight averaging"; the
+trend; their mean is often better than each (docs/history.md, "Weight averaging"; the
 trainer's running form of it is `optim.ema_decay`). Sources are our checkpoints or
 long-run snapshots (`training.run_snapshot`'s model_fp16.pt, which hold one iteration's
 weights in fp16); all must be the same model. The mean is taken in fp32 and written in our

@@ -2,7 +2,7 @@
 
 At a high learning rate consecutive checkpoints of one run differ by 1-2 px of EPE on the
 same pairs; the average of two of them 100 iterations apart scored better than either
-(docs/results.md, "Weight averaging"). With ``optim.ema_decay`` > 0 the trainer keeps
+(docs/history.md, "Weight averaging"). With ``optim.ema_decay`` > 0 the trainer keeps
 the average of the weights after every Adam step, w_ema <- d w_ema + (1 - d) w, and
 validates and exports *it* (``last.pt``, ``best.pt``, ``iter_*.pt``), while the
 optimiser goes on with the raw weights; both are in the trainer state, so ``--resume``

@@ -1,4 +1,4 @@
-# Learning-rate cool-down branch of the long run (docs/results.md, "The long run curve"):
+# Learning-rate cool-down branch of the long run (docs/history.md, "Cool-down branch"):
 # does annealing the rate to zero give what more iterations at the long run's still-high
 # rate (8e-5 of its 1e-4 peak at 9,595) no longer do? Starts from the long run's moving
 # average (copy its checkpoints/last.pt to the path below), the long run's data, recipe and

@@ -7,7 +7,7 @@
 # the same 1,000 training seeds; generator 3 and generator 2 render the same streets with
 # the same flow, so the two branches differ in appearance only. This file: generator 3;
 # synth_v3_pilot_gen2.yaml: the control. Scored on synth-val 200 and the KITTI 2012 sample
-# (docs/results.md, "Generator 3 pilot").
+# (docs/history.md, "Generator 3 pilot").
 base: ../../training/configs/synth_v2.yaml
 name: synth_v3_pilot_gen3
 model: {variant: final, init: runs/pilot3/init_ema_3200.pt}

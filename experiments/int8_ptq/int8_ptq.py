@@ -1,6 +1,6 @@
 """Would INT8 hold accuracy? NNCF post-training quantisation of the OpenVINO model, against
 torch fp32 and OpenVINO bf16 on synth-val pairs (the record behind "INT8 (not shipped)"
-in docs/results.md).
+in docs/history.md).
 
 Calibration: synthetic scenes rendered from training seeds (never synth-val's), at the
 network size, with sensor noise as in training. Evaluation: the first --pairs synth-val

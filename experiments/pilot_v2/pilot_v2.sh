@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Pilot of the bundled model v2 recipe at equal budget (docs/results.md, "Choosing the v2
+# Pilot of the bundled model v2 recipe at equal budget (docs/history.md, "Choosing the v2
 # recipe"): trains (or resumes) the experiments/pilot_v2/synth_v2_pilot_*.yaml variants one
 # after another, then scores each final checkpoint next to the v1 bundled model and OpenCV
 # DIS on the first 50 synth-val pairs and on a real KITTI flow folder, at 256 x 832.

@@ -1,4 +1,4 @@
-# Pilot of the v2 recipe at equal budget (docs/results.md, "Choosing the v2 recipe"):
+# Pilot of the v2 recipe at equal budget (docs/history.md, "Choosing the v2 recipe"):
 # 400 iterations from the v1 weights, 128 x 384 crops of 256 x 832 frames, batch 2, bf16,
 # 1,000 training scenes; this variant: supervised EPE and the unsupervised passes together.
 # The other three variants change only the loss terms (synth_v2_pilot_*.yaml).

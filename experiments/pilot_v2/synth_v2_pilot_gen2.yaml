@@ -4,7 +4,7 @@
 # iterations from the v1 weights, supervised + unsupervised passes, 128 x 384 crops of
 # 256 x 832 frames, batch 2, 1,000 training scenes, same seeds) with the training scenes
 # rendered by version 2; validation stays on version-1 synth-val. Scored like the other
-# pilots (experiments/pilot_v2/pilot_v2.sh, VARIANTS=gen2; docs/results.md "Choosing the v2 recipe").
+# pilots (experiments/pilot_v2/pilot_v2.sh, VARIANTS=gen2; docs/history.md "Choosing the v2 recipe").
 base: synth_v2_pilot_both.yaml
 name: synth_v2_pilot_gen2
 data:

@@ -10,7 +10,7 @@
 # Range-map occlusion for the first 100 iterations (a random network's forward-backward test
 # marks every pixel occluded), then forward-backward occlusion, the AR pass and (this row)
 # the semantic augmentation. Scored on synth-val 200 and the KITTI 2012 sample at 256 x 832
-# (docs/results.md, "Ablation at equal budget", "With the bundled model's recipe").
+# (docs/history.md, "Ablation at equal budget").
 base: ../../training/configs/synth_v2.yaml
 name: synth_recipe_ablation_final
 seed: 0

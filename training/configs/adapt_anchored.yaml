@@ -4,7 +4,7 @@
 # pre-training keeps acting. Measured on the simulated new camera of
 # benchmarks/adapt_domain_shift.py: the unsupervised passes alone sharpen flow where both
 # frames see the scene but erode it in occluded regions, which they get no signal for;
-# the anchor keeps that part of what the bundled model learned (docs/results.md).
+# the anchor keeps that part of what the bundled model learned (docs/training.md).
 #   semarflow adapt BAG ... --out RUN --config training/configs/adapt_anchored.yaml
 # Your bags are the `sequences` part (adapt fills in its root); the synthetic pairs are
 # rendered on the fly into $XDG_CACHE_HOME/semarflow/synth (about a second per pair, in

@@ -4,11 +4,11 @@
 # the frames, 10 % of pairs without label maps, and two training signals at once: the
 # paper's unsupervised passes (census + forward-backward occlusion, AR pass, semantic
 # augmentation) and a supervised multi-scale EPE on the generator's exact flow
-# (pre-training on synthetic data; recipe chosen by the pilot in docs/results.md).
+# (pre-training on synthetic data; recipe chosen by the pilot in docs/history.md).
 # Starts from the v1 bundled weights (unsupervised, 2,350 iterations at 128 x 384), with a
 # peak learning rate of 1e-4: at 4e-4 (v1's) the forward-backward visible fraction fell
 # from 0.35 to 0.05 within 400 iterations, starving the unsupervised terms (pilot and a
-# first start of this run, docs/results.md).
+# first start of this run, docs/history.md).
 # The long run (snapshots/long_run/) rendered generator-1 scenes until iteration 800 and
 # generator-2 scenes since (`--set data.stages.0.dataset.generator=2` at that resume), and
 # averages its weights (optim.ema_decay, what it validates and exports) since 1,200: the

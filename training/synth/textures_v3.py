@@ -4,7 +4,7 @@ and tonal range of real camera frames.
 Generator 2's frames are flatter than real driving frames at the scale a flow network
 matches at: at 256 x 832 a quarter of their pixels have a gradient under 4 grey levels
 against a tenth of real KITTI frames', with a third of the real frames' median gradient
-and 0.6x their local contrast (docs/results.md, "Why the real pairs stall"). Generator 3
+and 0.6x their local contrast (docs/history.md, "Why the real pairs stall"). Generator 3
 changes appearance only, never geometry, so a seed's flow, occlusion and label maps are
 those of generator 2:
 
