@@ -42,7 +42,7 @@ def test_colcon_build_registers_package_and_installs_executables(tmp_path):
     assert (Path(share) / "launch" / "flow_node.launch.py").is_file()
     assert (Path(share) / "config" / "flow_node.yaml").is_file()
 
-    for exe in ("flow_node", "semarflow"):
+    for exe in ("flow_node", "flow_lifecycle_node", "semarflow"):
         path = prefix / "lib" / "semarflow_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), f"{path} missing or not executable"
     # The installed copy (not the source tree) must start: run from tmp_path, installed

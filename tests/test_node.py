@@ -390,6 +390,8 @@ def test_semantic_stream_stop_warns_and_recovers(env):
         send(h, a, None, silent[-1])
         st = h.status("/front/flow_node", after=t_start, timeout=0.1, until=stopped)
     assert st is not None and st[0] == 1, "no WARN for the stopped semantic stream"
+    assert "no flow is published" in st[1]  # semantic_fallback wait (the default)
+    assert h.wait(lambda: "semantic stream stopped" in log_of(env), timeout=5)  # warned
     assert not set(silent) & set(h.stamps("/front/flow"))
     resumed = []
     for k in range(3):
