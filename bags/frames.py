@@ -133,7 +133,7 @@ class SyncedFrames:
             try:
                 pairs = self._add(m.topic, stamp, msg, m.log_time_ns)
             except InputError as exc:
-                self.skipped[bag_topics.skip_reason(self._kind(m.topic), exc)] += 1
+                self.skipped[bag_topics.skip_reason(self._kind(m.topic), exc, self.skipped)] += 1
                 self.reader.note_skip(m.topic, f"{where}: {exc}")
                 continue
             if self.sync.last_rejected:

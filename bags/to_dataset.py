@@ -47,7 +47,7 @@ from bags.reader import BagReader
 from bags.segments import SequenceSplitter
 from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
-from semarflow_core.fileutil import atomic_write, check_outputs
+from semarflow_core.fileutil import atomic_write, check_distinct, check_outputs, exclusive_output
 from semarflow_core.pipeline import Frame
 from semarflow_core.sync import DEFAULT_MAX_FRAME_GAP_S, DEFAULT_SYNC_TOLERANCE_S
 
@@ -308,6 +308,15 @@ def _read_json(path: Path) -> Any:
         return None
 
 
+def _remove_stale_temporaries(out: Path) -> None:
+    """Remove the hidden `.NAME.*.tmp.png` files a killed run left in its sequences
+    (`atomic_write` temporaries; no other run writes `out` while its lock is held)."""
+    for pattern in (".*.tmp.*", "*/.*.tmp.*", "*/image/.*.tmp.*", "*/semantic/.*.tmp.*"):
+        for stale in out.glob(pattern):
+            if stale.is_file() and not stale.is_symlink():
+                stale.unlink()
+
+
 def _prepare_out_dir(out: Path, marker_data: dict[str, Any], names: list[str],
                      force: bool) -> None:
     """Create OUT_DIR, resume it, or (with --force) clear the sequences this tool wrote.
@@ -324,6 +333,7 @@ def _prepare_out_dir(out: Path, marker_data: dict[str, Any], names: list[str],
         same = previous is not None and all(
             previous.get(k) == marker_data[k] for k in ("bags", "options"))
         if same and not force:
+            _remove_stale_temporaries(out)
             return  # resume
         old_names = set(names)
         if previous is not None:
@@ -403,6 +413,7 @@ def convert_bags(
     out = Path(out_dir)
     bag_paths = [Path(b) for b in bags]
     check_outputs(bag_paths, [out], kind="dir")
+    check_distinct(bag_paths, "input bag", error=BagError)  # one bag twice: two sequences
     names = sequence_names(bag_paths)
     split = split_sequences(names, val_fraction)
     for b in bag_paths:  # every bag opens and has the topics, before OUT_DIR is touched
@@ -410,7 +421,15 @@ def convert_bags(
             require_topics(reader, opts)
     marker_data = {"bags": [str(b.resolve()) for b in bag_paths], "options": opts.as_dict(),
                    "sequences": names}
-    _prepare_out_dir(out, marker_data, names, force)
+    with exclusive_output(out):  # a second conversion into OUT_DIR meanwhile is refused
+        _prepare_out_dir(out, marker_data, names, force)
+        results = _convert_all(bag_paths, out, names, opts, jobs, progress)
+        return _finish(out, names, split, results, opts, time.perf_counter() - t0)
+
+
+def _convert_all(bag_paths: list[Path], out: Path, names: list[str], opts: ConvertOptions,
+                 jobs: int, progress: bool) -> list[SequenceResult]:
+    """Convert every bag into its sequence of `out` (in `jobs` worker processes)."""
     job_args = [(str(b), str(out), n, opts) for b, n in zip(bag_paths, names)]
     results: list[SequenceResult] = []
     bar = None
@@ -433,6 +452,13 @@ def convert_bags(
                     bar.update(1)
     if bar is not None:
         bar.close()
+    return results
+
+
+def _finish(out: Path, names: list[str], split: dict[str, list[str]],
+            results: list[SequenceResult], opts: ConvertOptions,
+            elapsed_s: float) -> ConvertSummary:
+    """Write meta.json (sequences, split, sources) and drop the progress marker."""
     layout = SequenceLayout(out)
     parts = {r.sequence: r.parts for r in results}  # clock breaks (bags/segments.py)
     split = {k: [p for n in v for p in (n, *parts.get(n, []))] for k, v in split.items()}
@@ -456,4 +482,4 @@ def convert_bags(
     with_marker = out / MARKER
     if with_marker.exists():
         os.unlink(with_marker)
-    return ConvertSummary(str(out), results, split, time.perf_counter() - t0)
+    return ConvertSummary(str(out), results, split, elapsed_s)

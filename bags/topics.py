@@ -9,6 +9,7 @@ PNG); semantic maps may be raw or PNG-compressed. Decoding goes through
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from bags.errors import BagError
@@ -96,10 +97,16 @@ def check_lossless_semantic(reader: Any, topic: str) -> None:
         return
 
 
-def skip_reason(kind: str, exc: BaseException) -> str:
+def skip_reason(kind: str, exc: BaseException, seen: Mapping[str, int] | None = None) -> str:
     """A summary key for a dropped message that says why, the same for every message with
     the same problem: `bad image: unsupported encoding 'yuv422'`, `bad semantic map:
-    values outside the trainid range N..N - labelIds? pass --semantic-format labelid`."""
+    values outside the trainid range 0..18 - labelIds? pass --semantic-format labelid`.
+
+    The details after the first `(`, `;` or `: ` are cut (pixel counts differ per
+    message); numbers before them are kept, so the key states the facts (`data has 100
+    bytes, expected step x height = 200`). Where `seen` (the summary so far) already
+    holds `MAX_VARIANTS` keys that differ only in their numbers, the numbers become `N`,
+    so messages of many sizes still fold into one line."""
     import re
 
     text = str(exc)
@@ -112,11 +119,21 @@ def skip_reason(kind: str, exc: BaseException) -> str:
             cut = min((j for j in (part.find(" ("), part.find(";"), part.find(": "))
                        if j >= 0), default=-1)
             if cut >= 0:
-                head.append(re.sub(r"\d+", "N", part[:cut]))
+                head.append(part[:cut])
                 break
-            part = re.sub(r"\d+", "N", part)
         head.append(part)
     reason = "'".join(head).strip()
     if "labelId map" in text:
         reason += " - labelIds? pass --semantic-format labelid"
-    return f"bad {kind}: {reason}"
+    key = f"bad {kind}: {reason}"
+    if seen:
+        pattern = re.sub(r"\d+", "N", key)
+        if pattern in seen:
+            return pattern
+        variants = [k for k in seen if k != key and re.sub(r"\d+", "N", k) == pattern]
+        if key not in seen and len(variants) >= MAX_VARIANTS:
+            return pattern
+    return key
+
+
+MAX_VARIANTS = 3

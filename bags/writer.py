@@ -29,7 +29,13 @@ from bags.reader import CopySpec
 from bags.typesys import CAMERA_INFO_TYPE, IMAGE_TYPE, jazzy_typestore, make_header
 from semarflow_core import image_msg
 from semarflow_core.errors import InputError
-from semarflow_core.fileutil import check_outputs, check_replaceable, exclusive_output
+from semarflow_core.fileutil import (
+    check_outputs,
+    check_replaceable,
+    exclusive_output,
+    replace_dir,
+    report_kept,
+)
 
 STORAGES = ("mcap", "sqlite3")
 ROSBAG2_VERSION = 8  # the version Jazzy's rosbag2 writes
@@ -63,6 +69,20 @@ def is_semarflow_bag(path: Path) -> bool:
         return False
     return any(str(k).startswith("semarflow.") for k in custom) or str(
         custom.get("generator", "")).startswith("semarflow-")
+
+
+def bag_file_names(path: Path) -> list[str]:
+    """The names a rosbag2 bag in `path` consists of: metadata.yaml and its storage files
+    (`--force` replaces these and keeps everything else in the folder)."""
+    import yaml
+
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text())
+        files = meta["rosbag2_bagfile_information"].get("relative_file_paths") or []
+    except (OSError, yaml.YAMLError, TypeError, KeyError, AttributeError):
+        files = []
+    names = [Path(str(f)).name for f in files if isinstance(f, str)]
+    return ["metadata.yaml", *names]
 
 
 def check_bag_output(inputs: list[Path], out_bag: Path, overwrite: bool) -> None:
@@ -136,14 +156,14 @@ class BagWriter:
             assert self._tmpdir is not None
             for name, text in self._files.items():
                 (self._tmpdir / self.path.name / name).write_text(text)
-            if self.path.exists():
+            if self.path.exists() or self.path.is_symlink():
                 if not self.overwrite:
-                    raise BagError(f"{self.path}: output appeared while writing; not replacing")
-                if self.path.is_dir():
-                    shutil.rmtree(self.path)
-                else:
+                    raise BagError(f"{self.path}: output exists already (remove it or pass "
+                                   "--force)")
+                if self.path.is_symlink() or not self.path.is_dir():
                     self.path.unlink()
-            (self._tmpdir / self.path.name).rename(self.path)
+            own = [*bag_file_names(self.path), *self._files]
+            report_kept(self.path, replace_dir(self.path, self._tmpdir / self.path.name, own))
         except BagError:
             self._cleanup()
             raise

@@ -91,8 +91,26 @@ def safe_torch_load(path: str | Path) -> Any:
                               "pickle content; nothing was executed)") from None
     except (EOFError, RuntimeError, zipfile.BadZipFile, ValueError, OSError, KeyError,
             AttributeError, TypeError, IndexError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"{path}: truncated or not a PyTorch checkpoint ({msg})") from None
+        raise CheckpointError(f"{path}: {describe_unreadable(path, exc)}") from None
+
+
+def describe_unreadable(path: Path, exc: BaseException) -> str:
+    """Why torch.load failed, in words: an empty file, a file that is neither a zip
+    archive nor a pickle (text, an image), or a truncated one - never a bare `(101)`."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as os_exc:
+        return f"cannot read ({os_exc.strerror or os_exc})"
+    if size == 0:
+        return "empty file (0 bytes): not a PyTorch checkpoint"
+    if not head.startswith((b"PK\x03\x04", b"\x80")):
+        return (f"not a PyTorch checkpoint (neither a zip archive nor a pickle; {size} bytes "
+                f"starting with {head!r})")
+    text = " ".join(str(exc).split())
+    detail = text if text and not text.isdigit() and len(text) < 200 else type(exc).__name__
+    return f"truncated or not a PyTorch checkpoint ({size} bytes; {detail})"
 
 
 def check_state_dict(config: ModelConfig, state_dict: dict[str, torch.Tensor]) -> None:
@@ -123,6 +141,16 @@ def describe_mismatch(want: dict[str, tuple[int, ...]], state_dict: dict[str, An
     return "; ".join(parts)
 
 
+def check_finite(state_dict: dict[str, torch.Tensor], path: Path) -> None:
+    """Refuse weights that are NaN or infinite (the model would output NaN flow)."""
+    bad = [k for k, v in state_dict.items()
+           if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        more = f", ... ({len(bad)} tensors in all)" if len(bad) > 3 else ""
+        raise CheckpointError(f"{path}: non-finite weights (NaN or Inf) in "
+                              f"{', '.join(bad[:3])}{more}; refusing to use this checkpoint")
+
+
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Load and validate one of our checkpoints (see module docstring)."""
     return checkpoint_from_payload(safe_torch_load(path), Path(path))
@@ -147,6 +175,7 @@ def checkpoint_from_payload(obj: Any, path: Path) -> Checkpoint:
         check_state_dict(config, state_dict)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: {exc}") from None
+    check_finite(state_dict, path)
     metadata = obj.get("metadata") or {}
     if not isinstance(metadata, dict):
         raise CheckpointError(f"{path}: metadata must be a dict")
@@ -181,6 +210,7 @@ def convert_official(path: str | Path) -> Checkpoint:
         check_state_dict(config, sd)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: {exc}") from None
+    check_finite(sd, path)
     meta: dict[str, Any] = {"source": "official", "source_file": path.name,
                             "variant": config.name}
     for key in ("epoch", "iter", "best_error"):

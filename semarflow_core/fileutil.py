@@ -120,6 +120,28 @@ def check_outputs(inputs: Iterable[PathLike | None], outputs: Iterable[PathLike 
                                  "give them separate paths")
 
 
+def check_distinct(paths: Iterable[PathLike], what: str = "input",
+                   error: type[Exception] = InputError) -> None:
+    """Refuse the same input given twice: the same path, the same file under two names
+    (symlink, hard link: compared by device and inode), or one inside the other."""
+    seen: list[tuple[Path, Path, tuple[int, int] | None]] = []
+    for p in paths:
+        real = _real(p)
+        try:
+            st = os.stat(real)
+            ident: tuple[int, int] | None = (st.st_dev, st.st_ino)
+        except OSError:
+            ident = None
+        for shown, other, other_id in seen:
+            if real == other or (ident is not None and ident == other_id):
+                raise error(f"{p}: the same {what} as {shown}, given twice; give each "
+                            f"{what} once")
+            if real.is_relative_to(other) or other.is_relative_to(real):
+                raise error(f"{p} and {shown}: one {what} lies inside the other; give each "
+                            f"{what} once")
+        seen.append((Path(p), real, ident))
+
+
 def check_writable(paths: Iterable[PathLike | None]) -> None:
     """Fail now, before the expensive work, if an output file cannot be created.
 
@@ -157,6 +179,56 @@ def check_replaceable(path: PathLike, force: bool, is_ours: Callable[[Path], boo
         raise error(f"{p}: exists and is not {what}; refusing to replace it even "
                          "with --force")
     return True
+
+
+def refuse_existing(paths: Iterable[PathLike | None], force: bool,
+                    error: type[Exception] = InputError) -> None:
+    """Refuse file outputs that exist already, unless `force` (then the named file, and
+    only it, is replaced). A directory there is refused even with `force`."""
+    for p in paths:
+        if p is None:
+            continue
+        path = Path(p)
+        if path.is_dir():
+            raise error(f"{path}: is a directory (give a file name)")
+        if (path.exists() or path.is_symlink()) and not force:
+            raise error(f"{path}: output exists already (remove it or pass --force)")
+
+
+def replace_dir(target: PathLike, staged: PathLike, own: Iterable[str] = ()) -> list[str]:
+    """Move the finished folder `staged` to `target`, keeping what the command did not write.
+
+    Entries of an existing `target` named in `own` or present in `staged` (the command's
+    own names) are replaced; every other entry (a user's notes put into an output folder)
+    is moved into the new folder unchanged. Returns the names kept, sorted. The old
+    folder is first renamed to a hidden `.NAME.replaced-*` sibling (never removed as a
+    stale partial output), so a kill at any moment loses nothing of the user's.
+    """
+    dst, src = Path(target), Path(staged)
+    if not dst.exists():
+        os.replace(src, dst)
+        return []
+    ours = set(own) | {p.name for p in src.iterdir()}
+    kept = sorted(p.name for p in dst.iterdir() if p.name not in ours)
+    old = Path(tempfile.mkdtemp(prefix=f".{dst.name}.replaced-", dir=dst.parent))
+    os.replace(dst, old / "d")
+    os.replace(src, dst)
+    for name in kept:
+        os.replace(old / "d" / name, dst / name)
+    shutil.rmtree(old, ignore_errors=True)
+    return kept
+
+
+def report_kept(target: PathLike, kept: list[str]) -> None:
+    """One stderr line naming what `--force` left in place (`replace_dir`)."""
+    import sys
+
+    if kept:
+        shown = ", ".join(kept[:5]) + (f", ... ({len(kept)} in all)" if len(kept) > 5 else "")
+        with contextlib.suppress(OSError):
+            print(f"{target}: replaced the output; kept {len(kept)} "
+                  f"entr{'y' if len(kept) == 1 else 'ies'} it did not write: {shown}",
+                  file=sys.stderr, flush=True)
 
 
 @contextlib.contextmanager

@@ -51,6 +51,9 @@ def read_kitti_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a KITTI 16-bit flow PNG."""
     if not Path(path).is_file():
         raise FlowIOError(f"{path}: no such file")
+    from semarflow_core.image_io import check_image_file
+
+    check_image_file(path, "flow PNG", error=FlowIOError)  # size from the header, chunks whole
     raw = cv2.imread(os.fspath(path), cv2.IMREAD_UNCHANGED)
     if raw is None:
         raise FlowIOError(f"{path}: not a readable PNG image (truncated or corrupt?)")
@@ -122,13 +125,11 @@ def write_flo(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = None)
 
 def read_npy(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read an H x W x 2 float32 .npy flow (NaN marks invalid pixels)."""
-    try:
-        arr = np.load(os.fspath(path), allow_pickle=False)
-    except FileNotFoundError:
-        raise FlowIOError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError) as exc:
-        raise FlowIOError(f"{path}: not a readable .npy array ({exc})") from None
-    flow = _check_flow(arr, path)
+    from semarflow_core.image_io import load_npy
+
+    if not Path(path).is_file():
+        raise FlowIOError(f"{path}: no such file")
+    flow = _check_flow(load_npy(path, "flow", error=FlowIOError), path)
     valid = np.isfinite(flow).all(axis=2)
     return np.where(valid[..., None], flow, 0.0).astype(np.float32), valid
 

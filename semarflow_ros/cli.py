@@ -156,6 +156,7 @@ def os_error_line(exc: OSError) -> str:
 
 
 def _fail(name: str, line: str) -> int:
+    line = "; ".join(part.strip() for part in line.splitlines() if part.strip()) or "failed"
     with contextlib.suppress(OSError):  # stderr closed too: nothing left to tell
         print(f"{PROG} {name}: error: {line}", file=sys.stderr, flush=True)
     return 2

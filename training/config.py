@@ -147,11 +147,14 @@ def load_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     if path in _seen:
         raise InputError(f"{path}: circular 'base:' chain")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except FileNotFoundError:
         raise InputError(f"config not found: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a UTF-8 text file (byte {exc.start}); a config is "
+                         "YAML text") from None
     except yaml.YAMLError as exc:
-        raise InputError(f"{path}: invalid YAML ({exc})") from None
+        raise InputError(f"{path}: invalid YAML ({' '.join(str(exc).split())})") from None
     if not isinstance(data, dict):
         raise InputError(f"{path}: a config must be a YAML mapping")
     bases = data.pop("base", None) or []
@@ -237,6 +240,9 @@ def load_config(path: str | Path, overrides: list[str] | None = None) -> dict[st
 def validate(cfg: dict[str, Any]) -> None:
     """Check values the trainer relies on; raise InputError with the key."""
     _check_types(cfg, DEFAULTS)
+    from training.config_validation import validate_values
+
+    validate_values(cfg)  # ranges, finite numbers everywhere, optim.lr phases
     if len(cfg["data"]["size"]) != 2:
         raise InputError(f"data.size must be [h, w], got {cfg['data']['size']!r}")
     h, w = cfg["data"]["size"]

@@ -6,13 +6,20 @@ runs. `claim_new_run_dir` runs before a new run starts: an earlier run with chec
 is refused with a pointer to `--resume`, or with `--force` moved to a new sibling
 `RUN.old-N`; the logs of one that never saved a checkpoint (nothing to resume) are moved
 there too, so every run's logs have strictly increasing iterations.
+
+`lock_run_dir` holds an flock while a process trains in a run directory, so a second
+`train` / `train --resume` of the same run is refused instead of logging every iteration
+twice. The kernel drops the lock when its process dies, so a lock file left by a killed
+run never blocks the next one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from semarflow_core.errors import InputError
@@ -50,3 +57,47 @@ def claim_new_run_dir(run_dir: str | os.PathLike[str], force: bool = False) -> P
         os.replace(p, archive / p.name)
     print(f"moved the earlier run in {run} to {archive}", file=sys.stderr, flush=True)
     return archive
+
+
+def _lock_path(run: Path) -> Path:
+    real = Path(os.path.realpath(run))
+    return real.parent / f".{real.name}.lock"  # as fileutil.exclusive_output locks
+
+
+@contextlib.contextmanager
+def lock_run_dir(run_dir: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold an exclusive lock on `run_dir` (a hidden `.RUN.lock` beside it) while
+    training; refuse (InputError) when another process holds it. Rank 0 only: the ranks
+    of one torchrun job share the folder."""
+    import fcntl
+
+    run = Path(run_dir)
+    if int(os.environ.get("RANK", "0")) != 0:
+        yield
+        return
+    lock = _lock_path(run)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            raise InputError(f"{run}: another process{f' (pid {holder})' if holder else ''} "
+                             "is training in this run directory right now; wait for it or "
+                             "stop it first") from None
+        try:
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break  # not unlinked by the previous holder while we waited for it
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(fd)

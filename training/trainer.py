@@ -545,10 +545,15 @@ class Trainer:
         path = self.ckpt_dir / f"state_rank{self.rank}.pt"
         if not path.is_file():
             raise CheckpointError(f"{path}: missing (trainer state to resume from expected)")
+        from semarflow_core.checkpoint import safe_torch_load
+
         try:
-            st = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise CheckpointError(f"{path}: cannot load trainer state ({exc})") from None
+            st = safe_torch_load(path)
+        except CheckpointError as exc:
+            raise CheckpointError(f"cannot load trainer state: {exc}") from None
+        if not isinstance(st, dict):
+            raise CheckpointError(f"{path}: cannot load trainer state: not a trainer state "
+                                  f"(a {type(st).__name__})")
         if st.get("version") != STATE_VERSION or st.get("world_size") != self.world:
             raise CheckpointError(f"{path}: saved with world size {st.get('world_size')}, "
                                   f"resuming with {self.world} (or wrong version)")
@@ -583,7 +588,7 @@ def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
     """Entry point of `semarflow train` (and of torchrun workers). A new run never writes
     into an earlier one (`training.run_dir.claim_new_run_dir`; `force` moves it aside)."""
     from training.config import load_config
-    from training.run_dir import claim_new_run_dir
+    from training.run_dir import lock_run_dir
 
     if resume is not None:
         run_dir = Path(resume)
@@ -595,6 +600,16 @@ def run_training(config: dict[str, Any] | None, out: str | Path | None = None,
         cfg = config
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = Path(out) if out else Path("runs") / f"{cfg['name']}-{stamp}"
+    with lock_run_dir(run_dir):  # one process trains in a run at a time (run_dir.py)
+        return _train_locked(cfg, run_dir, resume, max_iters, overrides, force)
+
+
+def _train_locked(cfg: dict[str, Any], run_dir: Path, resume: str | Path | None,
+                  max_iters: int | None, overrides: list[str] | None,
+                  force: bool) -> dict[str, Any]:
+    from training.run_dir import claim_new_run_dir
+
+    if resume is None:
         claim_new_run_dir(run_dir, force)
     trainer = Trainer(cfg, run_dir, resume=resume is not None, max_iters=max_iters)
     if resume is not None and overrides and trainer.is_main:

@@ -20,14 +20,29 @@ def size_arg(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected HxW such as 256x832, got {text!r}") from None
     if h <= 0 or w <= 0:
         raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
+    from semarflow_core.image_io import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+
+    if h > MAX_IMAGE_SIDE or w > MAX_IMAGE_SIDE or h * w > MAX_IMAGE_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"size {text!r} is larger than the image limit ({MAX_IMAGE_SIDE} px a side, "
+            f"{MAX_IMAGE_PIXELS // 1_000_000} megapixels)")
     return h, w
 
 
+# the node's bounds (node_params: input_height <= 2048, input_width <= 4096)
+MAX_NETWORK_HEIGHT, MAX_NETWORK_WIDTH = 2048, 4096
+
+
 def network_size_arg(text: str) -> tuple[int, int]:
-    """argparse type for a network input size: 'HxW' with multiples of 64."""
+    """argparse type for a network input size: 'HxW' with multiples of 64, at most
+    2048 x 4096 (the node's bounds; memory grows with the area)."""
     h, w = size_arg(text)
     if h % 64 or w % 64:
         raise argparse.ArgumentTypeError(f"size must be multiples of 64, got {text!r}")
+    if h > MAX_NETWORK_HEIGHT or w > MAX_NETWORK_WIDTH:
+        raise argparse.ArgumentTypeError(
+            f"network size {text!r} is larger than {MAX_NETWORK_HEIGHT}x{MAX_NETWORK_WIDTH} "
+            "(height x width)")
     return h, w
 
 

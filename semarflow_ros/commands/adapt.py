@@ -108,12 +108,22 @@ def _check_inputs(args: argparse.Namespace, ckpt: Path, opts: Any) -> None:
     — before RUN is created (a typo in a bag or topic name leaves nothing behind)."""
     from bags.reader import BagReader
     from bags.to_dataset import require_topics
-    from semarflow_core.fileutil import check_outputs
+    from semarflow_core.fileutil import check_distinct, check_outputs
 
-    for bag in [*args.bags, *args.val_bags]:
+    check_distinct([*args.bags, *args.val_bags], "bag")  # one bag twice, or trained on
+    for bag in [*args.bags, *args.val_bags]:                # and validated on at once
         with BagReader(bag) as reader:
             require_topics(reader, opts)
     check_outputs([*args.bags, *args.val_bags, ckpt, args.config], [args.out], kind="dir")
+
+
+def _remove_if_unused(run: Path, created: bool) -> None:
+    """Remove RUN after a refusal if this command created it and no checkpoint was saved
+    in it (so the corrected command is not refused as "an adapt run of other bags")."""
+    import shutil
+
+    if created and run.is_dir() and _finished_iteration(run) is None:
+        shutil.rmtree(run, ignore_errors=True)
 
 
 def _finished_iteration(run: Path) -> int | None:
@@ -128,11 +138,10 @@ def _finished_iteration(run: Path) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     from bags.to_dataset import ConvertOptions
-    from semarflow_core.errors import InputError
+    from semarflow_core.errors import InputError, SemarflowError
     from semarflow_core.estimator import DEFAULT_CHECKPOINT
     from semarflow_ros.adapt_data import prepare
     from training.config import load_config
-    from training.trainer import run_training
 
     if args.max_iters is not None and args.max_iters < 0:
         raise InputError("--max-iters must be >= 0")
@@ -148,28 +157,28 @@ def run(args: argparse.Namespace) -> int:
                           semantic_format=args.semantic_format, stride=args.stride,
                           min_flow_px=args.min_flow_px, sync_tolerance_s=args.sync_tolerance)
     _check_inputs(args, ckpt, opts)
-    _claim_run_dir(run_dir, _marker_data(args))
-    data = prepare(args.bags, run_dir, opts, val_bags=args.val_bags,
-                   val_fraction=args.val_fraction, gt_topic=args.gt_topic,
-                   progress=not args.no_progress)
-    for line in data.lines:
-        print(line)
-
     overrides = list(args.overrides)
     if args.device:
         overrides.append(f"run.device={args.device}")
     if args.no_progress:
         overrides.append("run.progress=false")
-    done = _finished_iteration(run_dir)
-    if done is None:  # a fresh run (or one stopped before its first checkpoint)
-        paths = [f"model.init={ckpt}", *_recipe_paths(load_config(args.config, overrides),
-                                                        data.train_root, data.val_root)]
-        cfg = load_config(args.config, paths + overrides)
-        target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
-        print(f"adapting {ckpt.name} on {len(data.train_bags)} bag(s), validating on "
-              f"{len(data.val_bags)}: {target} iterations into {run_dir}")
-        result = run_training(cfg, out=run_dir, max_iters=args.max_iters)
-    else:
+    recipe = load_config(args.config, overrides)  # a bad --set value: refused, nothing made
+    _recipe_paths(recipe, run_dir, run_dir)
+    created = not run_dir.exists()
+    _claim_run_dir(run_dir, _marker_data(args))
+    try:
+        data = prepare(args.bags, run_dir, opts, val_bags=args.val_bags,
+                       val_fraction=args.val_fraction, gt_topic=args.gt_topic,
+                       progress=not args.no_progress)
+        for line in data.lines:
+            print(line)
+        done = _finished_iteration(run_dir)
+        if done is None:  # a fresh run (or one stopped before its first checkpoint)
+            result, cfg = _train_fresh(args, ckpt, recipe, data, overrides)
+    except SemarflowError:
+        _remove_if_unused(run_dir, created)  # a refusal leaves nothing behind
+        raise
+    if done is not None:
         cfg = load_config(run_dir / "config.yaml", overrides)
         target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
         if done >= target:
@@ -178,11 +187,27 @@ def run(args: argparse.Namespace) -> int:
                   f"Model: {run_dir / 'checkpoints' / 'best.pt'}")
             return 0
         print(f"{run_dir}: continuing at iteration {done} of {target}")
+        from training.trainer import run_training
+
         result = run_training(None, resume=run_dir, max_iters=args.max_iters,
                               overrides=overrides)
     _stamp_input_size(run_dir, [int(v) for v in cfg["data"]["size"]])
     _report(run_dir, result, cfg)
     return 0
+
+
+def _train_fresh(args: argparse.Namespace, ckpt: Path, recipe: dict[str, Any], data: Any,
+                 overrides: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Start the run from `ckpt` on the converted bags; returns (result, config)."""
+    from training.config import load_config
+    from training.trainer import run_training
+
+    paths = [f"model.init={ckpt}", *_recipe_paths(recipe, data.train_root, data.val_root)]
+    cfg = load_config(args.config, paths + overrides)
+    target = args.max_iters if args.max_iters is not None else int(cfg["optim"]["iters"])
+    print(f"adapting {ckpt.name} on {len(data.train_bags)} bag(s), validating on "
+          f"{len(data.val_bags)}: {target} iterations into {args.out}")
+    return run_training(cfg, out=args.out, max_iters=args.max_iters), cfg
 
 
 def _recipe_paths(cfg: dict[str, Any], train_root: Path, val_root: Path) -> list[str]:

@@ -29,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera frame size fed to the estimator (default: --size)")
     parser.add_argument("--threads", type=int, default=None,
                         help="engine threads (default: torch's intra-op thread count)")
-    parser.add_argument("--variant", default="final", choices=["final", "baseline", "arflow"],
+    parser.add_argument("--variant", default="final",
+                        choices=["final", "baseline", "arflow", "final_refined"],
                         help="model timed without --checkpoint (randomly initialised)")
     parser.add_argument("--backward", action="store_true", help="also compute backward flow")
     parser.add_argument("--warmup", type=int, default=3)
@@ -40,10 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _frame_size(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
     if text is None:
         return default
+    from . import size_arg
+
     try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--input-size must be HxW, got {text!r}") from None
+        h, w = size_arg(text)
+    except argparse.ArgumentTypeError as exc:
+        raise InputError(f"--input-size: {exc}") from None
     if h < 2 or w < 2:
         raise InputError(f"--input-size too small: {text}")
     return h, w

@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=DEMO_FRAMES,
                         help=f"frames of the sample bag (default {DEMO_FRAMES})")
     add_model_arguments(parser, size_flag="--input-size")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the outputs of an earlier demo in OUT (OUT/demo/, "
+                             "OUT/demo_preview.png/.gif; files of yours in OUT are kept)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -106,6 +109,17 @@ def write_previews(results: list[Any], png: Path, gif: Path) -> None:
         iio.imwrite(tmp, np.stack(rows), extension=".gif", duration=200, loop=0)
 
 
+def _check_outputs(out: Path, force: bool) -> None:
+    """Refuse (before anything is rendered) to replace an earlier demo's bag or previews
+    without --force, and anything not written by semarflow even with it."""
+    from bags.writer import check_bag_output
+    from semarflow_core.fileutil import check_outputs, refuse_existing
+
+    check_outputs([], [out], kind="dir")
+    check_bag_output([], out / "demo", force)
+    refuse_existing([out / "demo_preview.png", out / "demo_preview.gif"], force)
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -117,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--frames must be >= 2, got {args.frames}")
     torch.set_num_threads(max(1, torch.get_num_threads()))
     out: Path = args.out
+    _check_outputs(out, args.force)
     out.mkdir(parents=True, exist_ok=True)
     sample = ensure_sample_bag(out / "sample_drive", args.frames, not args.no_progress)
     kwargs = {"input_size": args.input_size} if args.input_size else {}
@@ -125,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
                               refine=args.refine, **kwargs)
     out_bag = out / "demo"
     summary = replay_bag(sample, out_bag, estimator=estimator, copy_input=True,
-                         overwrite=True, progress=not args.no_progress,
+                         overwrite=args.force, progress=not args.no_progress,
                          keep_results=args.frames)
     png, gif = out / "demo_preview.png", out / "demo_preview.gif"
     write_previews(summary.results, png, gif)

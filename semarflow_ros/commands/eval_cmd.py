@@ -35,7 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sum errors over all pixels of the set (devkit) instead of per image")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--error-image", type=Path, metavar="DIR",
-                        help="write KITTI-style error images into DIR")
+                        help="write KITTI-style error images into DIR (PRED's names, .png)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace error images of the same names in DIR (nothing else)")
 
 
 def _match(pred: Path, gt: Path) -> list[tuple[Path, Path]]:
@@ -81,6 +83,9 @@ def _read_map(path: Path):
     import cv2
     import numpy as np
 
+    from semarflow_core.image_io import check_image_file
+
+    check_image_file(path, "object map")  # size from the header before decoding
     arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if arr is None:
         raise InputError(f"{path}: not a readable image")
@@ -100,13 +105,15 @@ def _read_semantic(path: Path, label_format: str):
 
 def _check_error_images(args: argparse.Namespace, pairs: list[tuple[Path, Path]]) -> None:
     """The error images must not overwrite or land inside any input."""
-    from semarflow_core.fileutil import check_outputs
+    from semarflow_core.fileutil import check_outputs, refuse_existing
 
     if args.error_image is None:
         return
     check_outputs([], [args.error_image], kind="dir")
     inputs = [args.pred, args.gt, args.noc, args.obj_map, args.semantic]
-    check_outputs(inputs, [args.error_image / f"{g.stem}.png" for _, g in pairs])
+    outputs = [args.error_image / f"{g.stem}.png" for _, g in pairs]
+    check_outputs(inputs, outputs)
+    refuse_existing(outputs, getattr(args, "force", False))
 
 
 def evaluate_paths(args: argparse.Namespace) -> dict[str, Any]:

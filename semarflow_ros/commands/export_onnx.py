@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=network_size_arg, default=None, metavar="HxW",
                         help="network input size, multiples of 64 (default: the model's "
                              "recommended size; 256x832 unless its metadata says otherwise)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace OUT if it exists (only that file)")
     parser.add_argument("--no-check", action="store_true",
                         help="skip the ONNX Runtime vs PyTorch comparison")
 
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from semarflow_core.checkpoint import load_checkpoint
     from semarflow_core.errors import CheckpointError
     from semarflow_core.estimator import DEFAULT_CHECKPOINT, recommended_input_size
-    from semarflow_core.fileutil import atomic_write, check_outputs
+    from semarflow_core.fileutil import atomic_write, check_outputs, refuse_existing
     from semarflow_core.model.export import export_onnx
 
     path = args.checkpoint
@@ -69,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
                                   "installed; pass --checkpoint")
         path = DEFAULT_CHECKPOINT
     check_outputs([path], [args.out])
+    refuse_existing([args.out], args.force)
     ckpt = load_checkpoint(path)
     size = args.size or recommended_input_size(ckpt)
     model = ckpt.build_model()
@@ -76,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         export_onnx(model, tmp, size)
         if not args.no_check:
             diff = compare_with_torch(model, tmp, size)
+            if diff != diff or diff == float("inf"):  # a NaN comparison never passes
+                raise InputError("the exported model's output is not finite (NaN or Inf; "
+                                 "non-finite weights?); not writing the model")
             if diff > 0.01:
                 raise InputError(f"ONNX Runtime output differs from PyTorch by {diff:.4f} px "
                                  "(> 0.01); not writing the model")

@@ -15,14 +15,17 @@ from pathlib import Path
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("ckpt", type=Path, help="released checkpoint (model_ckpt.pth.tar)")
     parser.add_argument("out", type=Path, help="output checkpoint (.pt) in our format")
+    parser.add_argument("--force", action="store_true",
+                        help="replace OUT if it exists (only that file)")
     parser.add_argument("--note", default=None, help="free text stored in the metadata")
 
 
 def run(args: argparse.Namespace) -> int:
     from semarflow_core.checkpoint import convert_official, save_checkpoint
-    from semarflow_core.fileutil import check_outputs
+    from semarflow_core.fileutil import check_outputs, refuse_existing
 
     check_outputs([args.ckpt], [args.out])  # never the input; a file, not a directory
+    refuse_existing([args.out], args.force)  # a run's checkpoints/best.pt, say
     ckpt = convert_official(args.ckpt)
     if args.note:
         ckpt.metadata["note"] = args.note

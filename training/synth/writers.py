@@ -23,7 +23,7 @@ from semarflow_core.dataset_layout import (
     frame_name,
 )
 from semarflow_core.errors import DatasetError, InputError
-from semarflow_core.fileutil import atomic_write
+from semarflow_core.fileutil import atomic_write, replace_dir, report_kept
 from semarflow_core.flow_io import write_kitti_png
 
 from .api import (
@@ -55,6 +55,25 @@ def _is_ours(path: Path) -> bool:
     return isinstance(meta, dict) and meta.get("format") in (BENCHMARK_FORMAT, SEQUENCE_FORMAT)
 
 
+# the top-level folders write_benchmark writes (replaced by --force, with meta.json and
+# the sequence folders a sequences dataset's meta.json lists; docs/data_safety.md)
+_BENCHMARK_NAMES = ("image_2", "flow_occ", "flow_noc", "obj_map", "semantic", "meta.json")
+
+
+def _own_names(target: Path) -> list[str]:
+    """Names in the existing dataset `target` that this tool wrote (never a user's file)."""
+    names = list(_BENCHMARK_NAMES)
+    try:
+        meta = json.loads((target / "meta.json").read_text())
+    except (OSError, ValueError):
+        return names
+    seqs = meta.get("sequences") if isinstance(meta, dict) else None
+    if isinstance(seqs, list):
+        names += [s for s in seqs
+                  if isinstance(s, str) and "/" not in s and s not in ("", ".", "..")]
+    return names
+
+
 @contextlib.contextmanager
 def staged_output(out: str | os.PathLike[str], force: bool = False) -> Iterator[Path]:
     """Yield a temporary directory beside `out`; on success it replaces `out`.
@@ -75,13 +94,7 @@ def staged_output(out: str | os.PathLike[str], force: bool = False) -> Iterator[
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
     try:
         yield tmp
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-            os.replace(target, old / "d")
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
+        report_kept(target, replace_dir(target, tmp, _own_names(target)))
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
