@@ -40,7 +40,7 @@ DEFAULTS: dict[str, Any] = {
     "seed": 0,
     # init: a checkpoint whose weights the run starts from (fine-tuning / a new schedule)
     "model": {"variant": "final", "sem_enc_layers": None, "learned_upsampler": None,
-              "init": None},
+              "half_res_refiner": None, "init": None, "train_only": []},
     "data": {
         "size": [256, 832],
         "hflip": True,

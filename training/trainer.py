@@ -55,7 +55,14 @@ from training.losses import (
 )
 from training.optimizer import build_adam, resets_at
 from training.rng_state import capture_rng, reseed, restore_rng
-from training.run_setup import model_config, resolve_amp, resolve_device, stream_augment
+from training.run_setup import (
+    freeze_all_but,
+    load_init_weights,
+    model_config,
+    resolve_amp,
+    resolve_device,
+    stream_augment,
+)
 from training.schedule import lr_at
 from training.semantic_aug import OccluderCache, SemAugConfig, semantic_augment
 from training.train_stream import CounterSampler, TrainView
@@ -98,6 +105,7 @@ class Trainer:
         self.model = build_model(self.mcfg).to(self.device)
         if cfg["model"].get("init") and not resume:
             self._init_weights(Path(cfg["model"]["init"]))
+        freeze_all_but(self.model, cfg["model"].get("train_only") or [])
         self.teacher = self._build_teacher() if float(cfg["loss"]["distill"]["weight"]) > 0 \
             else None
         self.net = dist_utils.wrap_model(self.model, self.dist)
@@ -154,10 +162,7 @@ class Trainer:
         from semarflow_core.checkpoint import load_checkpoint
 
         ckpt = load_checkpoint(path)
-        if ckpt.config != self.mcfg:
-            raise InputError(f"{path}: model.init is a {ckpt.config} checkpoint, the config "
-                             f"trains {self.mcfg}")
-        self.model.load_state_dict(ckpt.state_dict)
+        load_init_weights(self.model, self.mcfg, ckpt, path)
 
     def _build_teacher(self) -> torch.nn.Module:
         """The frozen starting model of loss.distill: model.init's weights (on a resume too,

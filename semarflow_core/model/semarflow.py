@@ -13,6 +13,7 @@ from .correlation import RADIUS, correlation
 from .decoder import ContextNetwork, FlowEstimatorReduce
 from .encoder import FeatureEncoder
 from .layers import conv_block
+from .refiner import HalfResRefiner
 from .upsampler import ConvexUpsampler, bilinear_upsample
 from .warp import flow_warp
 
@@ -38,6 +39,8 @@ class SemARFlow(nn.Module):
         if config.learned_upsampler:
             self.output_flow_upsampler = ConvexUpsampler(96)
         chs = self.feature_pyramid_extractor.out_channels  # level 1 first
+        if config.half_res_refiner:
+            self.half_res_refiner = HalfResRefiner(chs[0])
         self.conv_1x1 = nn.ModuleList(
             conv_block(chs[-1 - i], 32, kernel=1) for i in range(NUM_OUTPUTS)
         )
@@ -74,6 +77,8 @@ class SemARFlow(nn.Module):
             flow = flow + res
             if not finest_only or lvl == NUM_OUTPUTS - 1:
                 flows.append(self._upsample_output(flow, up_feat))
+        if self.config.half_res_refiner:  # level 1 (1/2 resolution) is pyramid[-1]
+            flows[-1] = self.half_res_refiner(flows[-1], pyr1[-1], pyr2[-1])
         return flows[::-1]
 
     def forward(self, img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | None = None,
@@ -114,6 +119,8 @@ def build_model(config: ModelConfig | None = None) -> SemARFlow:
         if isinstance(m, nn.Conv2d):
             nn.init.kaiming_normal_(m.weight)
             nn.init.zeros_(m.bias)
+    if model.config.half_res_refiner:
+        model.half_res_refiner.reset_output()
     return model
 
 
