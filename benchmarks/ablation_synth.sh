@@ -64,8 +64,8 @@ if has final && has enc; then compares+=(--compare "$(row final):$(row enc)"); f
 if has baseline && has arflow; then compares+=(--compare "$(row baseline):$(row arflow)"); fi
 # scored in fp32: the ablation compares training recipes, not inference settings
 semarflow eval-synth "$val" --methods model "${ckpts[@]}" \
-  --input-sizes "$size" --precisions fp32 --per-class --out "$runs/report.json" "${compares[@]}"
+  --input-sizes "$size" --precisions fp32 --per-class --out "$runs/report.json" --force "${compares[@]}"
 if [[ -n "$kitti" ]]; then
   semarflow eval-synth "$kitti" --kitti --methods model "${ckpts[@]}" \
-    --input-sizes "$size" --precisions fp32 --out "$runs/report_kitti.json" "${compares[@]}"
+    --input-sizes "$size" --precisions fp32 --out "$runs/report_kitti.json" --force "${compares[@]}"
 fi

@@ -34,7 +34,7 @@ done
 if [[ -e "$out" ]]; then echo "$out exists: give a new folder (nothing is overwritten)" >&2; exit 2; fi
 mkdir -p "$out"
 export OMP_NUM_THREADS=1
-acc=("$py" benchmarks/accuracy_synth_val.py)
+acc=(semarflow eval-synth)
 model=(--methods model --checkpoint "$name=$ckpt" --precisions fp32 --engine torch --threads 1)
 fast=("$py" benchmarks/accuracy_fast_paths.py --checkpoint "$ckpt" --size 256x832
       --paths "torch fp32,default (auto)" --threads 1)

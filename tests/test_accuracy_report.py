@@ -205,3 +205,21 @@ def test_old_script_name_runs_the_command(tmp_path: Path) -> None:
     new = _run("--from-json", str(report))
     assert old.returncode == 0 and new.returncode == 0, old.stderr
     assert "| A | 2.000 |" in old.stdout and old.stdout == new.stdout
+
+
+def test_report_output_never_replaces_an_input_or_an_existing_file(tmp_path: Path) -> None:
+    """--out is checked before anything runs: not inside the benchmark, not over another
+    file unless --force, and with --force only that file is replaced."""
+    _kitti2012_like(tmp_path / "kitti")
+    inside = tmp_path / "kitti" / "report.json"
+    proc = _run(str(tmp_path / "kitti"), "--kitti", "--methods", "zero", "--out", str(inside))
+    assert proc.returncode == 2 and "inside the input" in proc.stderr and not inside.exists()
+    out = tmp_path / "r.json"
+    out.write_text("someone's notes")
+    proc = _run(str(tmp_path / "kitti"), "--kitti", "--methods", "zero", "--out", str(out))
+    assert proc.returncode == 2 and "exists already" in proc.stderr
+    assert out.read_text() == "someone's notes" and "EPE_all" not in proc.stdout
+    proc = _run(str(tmp_path / "kitti"), "--kitti", "--methods", "zero", "--out", str(out),
+                "--force")
+    assert proc.returncode == 0, proc.stderr
+    assert "zero flow" in json.loads(out.read_text())["results"]

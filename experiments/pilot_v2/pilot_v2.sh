@@ -24,6 +24,6 @@ done
 ckpts=(--checkpoint "v1=semarflow_core/weights/semarflow_synth.pt")
 for v in "${variants[@]}"; do ckpts+=(--checkpoint "$v=$runs/$v/checkpoints/last.pt"); done
 semarflow eval-synth "$val" --limit 50 --methods dis_medium,model \
-  "${ckpts[@]}" --input-sizes 256x832 --precisions bf16 --out "$runs/synth_val50.json"
+  "${ckpts[@]}" --input-sizes 256x832 --precisions bf16 --out "$runs/synth_val50.json" --force
 semarflow eval-synth "$kitti" --kitti --methods zero,dis_medium,model \
-  "${ckpts[@]}" --input-sizes 256x832 --precisions bf16 --out "$runs/kitti.json"
+  "${ckpts[@]}" --input-sizes 256x832 --precisions bf16 --out "$runs/kitti.json" --force

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from semarflow_core import accuracy
 from semarflow_core.errors import InputError
-from semarflow_core.fileutil import atomic_write
+from semarflow_core.fileutil import atomic_write, check_outputs, check_writable, refuse_existing
 from semarflow_core.refine import REFINERS
 
 
@@ -62,7 +62,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "auto (the first holding every pair)")
     parser.add_argument("--limit", type=int, metavar="N", help="score only the first N pairs")
     parser.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
-    parser.add_argument("--out", type=Path, help="write the full JSON report here")
+    parser.add_argument("--out", type=Path, help="write the full JSON report here (refused if "
+                        "it exists, unless --force)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing --out file (and only it)")
 
 
 def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
@@ -74,6 +77,11 @@ def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
 
 
 def _check_choices(args: argparse.Namespace) -> None:
+    if args.out is not None:  # the report never replaces an input, and fails now, not after
+        inputs = [args.bench, *(c.split("=", 1)[-1] for c in args.checkpoint)]
+        check_outputs(inputs, [args.out])
+        refuse_existing([args.out], args.force)
+        check_writable([args.out])
     accuracy.parse_input_sizes(args.input_sizes)
     _choices(args.semantics, accuracy.SEMANTICS, "--semantics")
     _choices(args.refine, REFINERS, "--refine")
