@@ -165,11 +165,13 @@ def _inside(pts: torch.Tensor, h: int, w: int) -> torch.Tensor:
     return ((x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)).float()
 
 
-def transform_image(img: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-    """Resample B x C x H x W images at the source points of transform m (bilinear)."""
+def transform_image(img: torch.Tensor, m: torch.Tensor, padding: str = "zeros") -> torch.Tensor:
+    """Resample B x C x H x W images at the source points of transform m (bilinear; black
+    outside, or the edge repeated with "border" as the release's sampler does within its
+    last pixel)."""
     b, _, h, w = img.shape
     src = apply_affine(m, pixel_grid(b, h, w, img.device, img.dtype))
-    return sample_at(img, src, mode="bilinear", padding="zeros")
+    return sample_at(img, src, mode="bilinear", padding=padding)
 
 
 def transform_labels(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
@@ -183,13 +185,15 @@ def transform_labels(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
 
 
 def transform_flow(flow: torch.Tensor, valid: torch.Tensor, t1: torch.Tensor,
-                   t2: torch.Tensor, mask_resample: str = "nearest"
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
+                   t2: torch.Tensor, mask_resample: str = "nearest",
+                   clip_to_frames: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """Transform a forward flow field and its validity mask as a correspondence field.
 
     flow: B x 2 x H x W (frame 1 -> frame 2), valid: B x 1 x H x W float (1 = valid).
     Returns (flow', valid') of the transformed pair. `mask_resample` "bilinear" resamples
     the mask as the release does (soft at its edges), "nearest" keeps it binary.
+    `clip_to_frames` False (`affine_space: normalised`, the release: its views lie inside
+    the frames) drops the inside-the-frames test and samples the mask with border padding.
     """
     b, _, h, w = flow.shape
     grid = pixel_grid(b, h, w, flow.device, flow.dtype)
@@ -197,11 +201,13 @@ def transform_flow(flow: torch.Tensor, valid: torch.Tensor, t1: torch.Tensor,
     f = sample_at(flow, p, mode="bilinear", padding="border")
     if mask_resample not in ("nearest", "bilinear"):
         raise ValueError(f"ar.mask_resample must be nearest or bilinear, got {mask_resample!r}")
-    v = sample_at(valid.float(), p, mode=mask_resample, padding="zeros")
+    v = sample_at(valid.float(), p, mode=mask_resample,
+                  padding="zeros" if clip_to_frames else "border")
     q = apply_affine(torch.linalg.inv(t2), p + f)
     new_flow = q - grid
-    new_valid = v * _inside(p, h, w) * _inside(q, h, w)
-    return new_flow, new_valid
+    if not clip_to_frames:
+        return new_flow, v
+    return new_flow, v * _inside(p, h, w) * _inside(q, h, w)
 
 
 def _gaussian_blur(img: torch.Tensor, sigma: torch.Tensor, apply: torch.Tensor) -> torch.Tensor:
@@ -243,22 +249,24 @@ def appearance(img: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.
     return add_noise(jitter(img, prm), prm, gen)
 
 
-def transform_labels_onehot(labels: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+def transform_labels_onehot(labels: torch.Tensor, m: torch.Tensor,
+                            padding: str = "zeros") -> torch.Tensor:
     """The release's label warp: one-hot maps (B x 19 x H x W) resampled bilinearly, so
     class edges become soft; all zeros outside the frame (docs/method.md, "Inputs and
     label maps", "Release:")."""
     b, h, w = labels.shape
     src = apply_affine(m, pixel_grid(b, h, w, labels.device, torch.float32))
-    return sample_at(one_hot_labels(labels), src, mode="bilinear", padding="zeros")
+    return sample_at(one_hot_labels(labels), src, mode="bilinear", padding=padding)
 
 
-def _warp_labels(sem: torch.Tensor | None, m: torch.Tensor, mode: str) -> torch.Tensor | None:
+def _warp_labels(sem: torch.Tensor | None, m: torch.Tensor, mode: str,
+                 padding: str) -> torch.Tensor | None:
     if sem is None:
         return None
     if mode == "nearest":
         return transform_labels(sem, m)
     if mode == "bilinear_onehot":
-        return transform_labels_onehot(sem, m)
+        return transform_labels_onehot(sem, m, padding)
     raise ValueError(f"ar.label_warp must be nearest or bilinear_onehot, got {mode!r}")
 
 
@@ -276,18 +284,21 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
     """
     b, _, h, w = img1.shape
     prm = sample_params(b, h, w, cfg, gen, img1.device)
+    # the release's views lie inside the frames; its sampler repeats the last pixel
+    inside = cfg.affine_space == "normalised"
+    pad = "border" if inside else "zeros"
     out: dict[str, torch.Tensor | None] = {}
     if jitter_first:
         j1, j2 = jitter(img1, prm), jitter(img2, prm)
         out["jittered1"], out["jittered2"] = j1, j2
-        i1 = add_noise(transform_image(j1, prm.t1), prm, gen)
-        i2 = add_noise(transform_image(j2, prm.t2), prm, gen)
+        i1 = add_noise(transform_image(j1, prm.t1, pad), prm, gen)
+        i2 = add_noise(transform_image(j2, prm.t2, pad), prm, gen)
     else:
-        i1 = appearance(transform_image(img1, prm.t1), prm, gen)
-        i2 = appearance(transform_image(img2, prm.t2), prm, gen)
-    s1 = _warp_labels(sem1, prm.t1, cfg.label_warp)
-    s2 = _warp_labels(sem2, prm.t2, cfg.label_warp)
-    f, v = transform_flow(flow, valid, prm.t1, prm.t2, cfg.mask_resample)
+        i1 = appearance(transform_image(img1, prm.t1, pad), prm, gen)
+        i2 = appearance(transform_image(img2, prm.t2, pad), prm, gen)
+    s1 = _warp_labels(sem1, prm.t1, cfg.label_warp, pad)
+    s2 = _warp_labels(sem2, prm.t2, cfg.label_warp, pad)
+    f, v = transform_flow(flow, valid, prm.t1, prm.t2, cfg.mask_resample, clip_to_frames=not inside)
     out.update({"img1": i1, "img2": i2, "sem1": s1, "sem2": s2, "flow": f, "valid": v})
     return out
 

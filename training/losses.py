@@ -214,7 +214,7 @@ def _masked_term(masking: str):
     raise ValueError(f"loss.photometric_masking must be maps or images, got {masking!r}")
 
 
-def _level_visibility(f12: torch.Tensor, f21: torch.Tensor, occlusion: str, lvl: int,
+def level_visibility(f12: torch.Tensor, f21: torch.Tensor, occlusion: str, lvl: int,
                       cfg: PhotometricConfig, finest: tuple[torch.Tensor, torch.Tensor] | None
                       ) -> tuple[torch.Tensor, torch.Tensor]:
     """Both frames' masks at one output: the test on this output's flows (`each`), or the
@@ -259,7 +259,7 @@ def photometric_loss(
         f12, f21 = f12.float(), f21.float()
         size = tuple(f12.shape[-2:])
         i1, i2 = resize_area(img1, size), resize_area(img2, size)
-        vis1, vis2 = _level_visibility(f12, f21, occlusion, lvl, cfg, finest)
+        vis1, vis2 = level_visibility(f12, f21, occlusion, lvl, cfg, finest)
         if lvl == 0:
             parts["visible1"], parts["visible2"] = vis1, vis2
             finest = (vis1, vis2)

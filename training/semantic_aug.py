@@ -378,6 +378,19 @@ def _draw_motion(entries: list[dict[str, torch.Tensor]], cfg: SemAugConfig,
     return torch.stack([e["flow"].to(device) for e in entries]) * (scale * sign).to(device)[:, None]
 
 
+def sky_prior(sem1: torch.Tensor, target: torch.Tensor, cfg: SemAugConfig
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The sky rule: the target flow halved on frame-1 sky and those pixels always in the
+    loss mask (returns the target and that mask, B x 1 x H x W)."""
+    b, _, h, w = target.shape
+    extra = torch.zeros(b, 1, h, w, device=target.device)  # always supervised (sky)
+    if cfg.sky:
+        sky = (sem1 == SKY).unsqueeze(1)
+        target = torch.where(sky, target * 0.5, target)
+        extra = torch.maximum(extra, sky.float())
+    return target, extra
+
+
 def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
                      sem2: torch.Tensor, flow: torch.Tensor, noc: torch.Tensor,
                      cache: OccluderCache, cfg: SemAugConfig,
@@ -396,11 +409,7 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
     dev = img1.device
     target = flow.detach().float().clone()
     noc = noc.float()
-    extra = torch.zeros(b, 1, h, w, device=dev)  # always supervised (sky)
-    if cfg.sky:
-        sky = (sem1 == SKY).unsqueeze(1)
-        target = torch.where(sky, target * 0.5, target)
-        extra = torch.maximum(extra, sky.float())
+    target, extra = sky_prior(sem1, target, cfg)
     st = PassSample(img1.clone(), img2.clone(), sem1.clone(), sem2.clone(), target,
                     torch.zeros(b, 1, h, w, device=dev), torch.zeros(b, 1, h, w, device=dev))
     # per image a random order of the ready classes

@@ -1,0 +1,367 @@
+"""This code with each release switch at the release's value against numbers computed by the
+release's own code (tests/data/release_fixtures/, made by
+experiments/release_fixtures/make_fixtures.py from a checkout of
+duke-vision/semantic-unsup-flow-release): loss terms on fixed pyramids, occlusion masks,
+the affine draws' distribution and warps, the semantic-augmentation pass with a fixed cache,
+object finding, the optimiser across the stage switch and the evaluation. Tolerances are
+float32 round-off. Also: the paper configs select the release's behaviour, the synthetic and
+adapt recipes this code's, every "Release:" paragraph names its switch, and `--dry-run`."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from semarflow_core.flow_resize import resize_flow
+from semarflow_core.metrics import aggregate, evaluate_pair, resize_flow_half_pixel
+from training.affine_release import _to_pixels, sample_normalised
+from training.augment import (
+    ARConfig,
+    _rotation_between,
+    sample_params,
+    transform_flow,
+    transform_labels_onehot,
+)
+from training.config import load_config
+from training.losses import (
+    PhotometricConfig,
+    PhotometricWeights,
+    ar_loss,
+    level_visibility,
+    photometric_loss,
+)
+from training.optimizer import build_adam, resets_at
+from training.release_switches import SWITCHES, behaviour
+from training.semantic_aug import (
+    Cutout,
+    PassSample,
+    SemAugConfig,
+    find_pole,
+    find_vehicles,
+    finish_sample,
+    make_entry,
+    paste_slot,
+    sky_prior,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+FIXTURES = REPO / "tests" / "data" / "release_fixtures"
+RTOL, ATOL = 2e-5, 1e-6  # float32 round-off of sums over a few thousand elements
+
+
+def fixture(name: str) -> dict[str, np.ndarray]:
+    with np.load(FIXTURES / f"{name}.npz") as f:
+        return {k: f[k] for k in f.files}
+
+
+def release_ar_config() -> ARConfig:
+    cfg = load_config(REPO / "training" / "configs" / "kitti_final.yaml")
+    return ARConfig.from_dict({k: v for k, v in cfg["ar"].items()
+                               if k not in ("enabled", "start", "weight")})
+
+
+# ------------------------------------------------------------------ photometric, occlusion
+PHOTO = {  # the release's three configs of the fixture (make_fixtures.PHOTO_CONFIGS)
+    "before": (PhotometricWeights(0.15, 0.85, 0.0), "range", 0.0),
+    "after": (PhotometricWeights(0.0, 0.0, 1.0), "fb", 0.0),
+    "smooth": (PhotometricWeights(0.15, 0.85, 0.0), "range", 75.0),
+}
+
+
+def _pyramid(fx: dict[str, np.ndarray]):
+    img1 = torch.from_numpy(fx["img1"]).float() / 255.0
+    img2 = torch.from_numpy(fx["img2"]).float() / 255.0
+    fw = [torch.from_numpy(fx[f"fw{i}"]).float() for i in range(5)]
+    bw = [torch.from_numpy(fx[f"bw{i}"]).float() for i in range(5)]
+    return img1, img2, fw, bw
+
+
+def _release_photo_config(name: str) -> PhotometricConfig:
+    weights, _, smooth = PHOTO[name]
+    return PhotometricConfig(level_weights=(1.0, 1.0, 1.0, 1.0, 0.0), smooth_weight=smooth,
+                             weights=weights, occlusion_levels="finest_downsampled",
+                             masking="images")
+
+
+def _check_photometric(fx: dict[str, np.ndarray], name: str) -> None:
+    img1, img2, fw, bw = _pyramid(fx)
+    loss, parts = photometric_loss(img1, img2, fw, bw, _release_photo_config(name),
+                                   occlusion=PHOTO[name][1])
+    assert float(parts["photo"]) == pytest.approx(float(fx[f"{name}_ph"]), rel=RTOL, abs=ATOL)
+    assert float(parts["smooth"]) == pytest.approx(float(fx[f"{name}_sm"]), rel=RTOL, abs=ATOL)
+    assert float(loss) == pytest.approx(float(fx[f"{name}_total"]), rel=RTOL, abs=ATOL)
+
+
+@pytest.mark.parametrize("name", sorted(PHOTO))
+def test_photometric_and_smoothness_match_the_release(name: str) -> None:
+    fx = fixture("photometric")
+    _check_photometric(fx, name)
+    # this code's masking is a different number on the same pyramid (the switch matters)
+    img1, img2, fw, bw = _pyramid(fx)
+    ours = PhotometricConfig(level_weights=(1.0, 1.0, 1.0, 1.0, 0.0),
+                             smooth_weight=PHOTO[name][2], weights=PHOTO[name][0])
+    loss, _ = photometric_loss(img1, img2, fw, bw, ours, occlusion=PHOTO[name][1])
+    assert abs(float(loss) - float(fx[f"{name}_total"])) > 1e-4 * float(fx[f"{name}_total"])
+
+
+@pytest.mark.parametrize("name", ["before", "after"])
+def test_occlusion_masks_match_the_release_at_every_level(name: str) -> None:
+    fx = fixture("photometric")
+    _, _, fw, bw = _pyramid(fx)
+    cfg = _release_photo_config(name)
+    finest = None
+    for lvl in range(4):
+        v1, v2 = level_visibility(fw[lvl], bw[lvl], PHOTO[name][1], lvl, cfg, finest)
+        finest = finest or (v1, v2)
+        np.testing.assert_array_equal(v1.numpy().astype(np.uint8), fx[f"{name}_vis1_{lvl}"])
+        np.testing.assert_array_equal(v2.numpy().astype(np.uint8), fx[f"{name}_vis2_{lvl}"])
+    assert 0 < fx[f"{name}_vis1_0"].mean() < 1  # both visible and occluded pixels
+
+
+def test_ar_loss_matches_the_release_and_this_codes_form_is_twice_it() -> None:
+    fx = fixture("photometric")
+    pred, target, noc = (torch.from_numpy(fx[k]) for k in ("ar_pred", "ar_target", "ar_noc"))
+    assert float(ar_loss(pred, target, noc, "mean")) == pytest.approx(
+        float(fx["ar_loss"]), rel=RTOL)
+    assert float(ar_loss(pred, target, noc, "sum")) == pytest.approx(
+        2 * float(fx["ar_loss"]), rel=1e-4)
+
+
+# ---------------------------------------------------------------------------- AR pass
+def _thetas(t: torch.Tensor, h: int, w: int) -> np.ndarray:
+    """Output->source pixel matrices back to the release's normalised 2 x 3 parameters."""
+    n = torch.tensor([[2.0 / (w - 1), 0.0, -1.0], [0.0, 2.0 / (h - 1), -1.0], [0, 0, 1.0]],
+                     dtype=torch.float64)
+    theta = n @ torch.linalg.inv(t.double()) @ torch.linalg.inv(n)
+    return theta[:, :2, :].reshape(-1, 6).numpy()
+
+
+def _cdf_gap(samples: np.ndarray, release_q: np.ndarray, q: np.ndarray) -> float:
+    """Largest |our empirical CDF at the release's quantiles - the quantile level|."""
+    return max(float(np.abs((samples[:, j][:, None] <= release_q[:, j][None]).mean(0) - q).max())
+               for j in range(samples.shape[1]))
+
+
+def test_affine_draws_follow_the_release_distribution() -> None:
+    fx = fixture("ar_transform")
+    h, w = (int(v) for v in fx["draw_size"])
+    cfg = release_ar_config()
+    gen = torch.Generator().manual_seed(7)
+    t1, t2 = sample_normalised(20000, h, w, cfg, gen, "cpu", _rotation_between)
+    # two samples of 20000: a KS distance above 0.025 has p < 1e-4 for equal distributions
+    assert _cdf_gap(_thetas(t1, h, w), fx["theta1_q"], fx["quantiles"]) < 0.025
+    assert _cdf_gap(_thetas(t2, h, w), fx["theta2_q"], fx["quantiles"]) < 0.025
+    # the test can tell: this code's pixel-space draws are another distribution
+    px = sample_params(20000, h, w, ARConfig(), torch.Generator().manual_seed(7), "cpu")
+    assert _cdf_gap(_thetas(px.t1, h, w), fx["theta1_q"], fx["quantiles"]) > 0.1
+
+
+def test_flow_mask_and_label_warps_match_the_release() -> None:
+    fx = fixture("ar_transform")
+    flow, mask = torch.from_numpy(fx["tr_flow"]), torch.from_numpy(fx["tr_mask"])
+    h, w = flow.shape[-2:]
+
+    def pixels(theta: np.ndarray) -> torch.Tensor:
+        m = torch.eye(3, dtype=torch.float64).repeat(len(theta), 1, 1)
+        m[:, :2, :] = torch.from_numpy(theta).double().view(-1, 2, 3)
+        return _to_pixels(m, h, w).float()
+
+    t1, t2 = pixels(fx["tr_theta1"]), pixels(fx["tr_theta2"])
+    new_flow, new_mask = transform_flow(flow, mask, t1, t2, "bilinear", clip_to_frames=False)
+    np.testing.assert_allclose(new_flow.numpy(), fx["tr_flow_out"], atol=2e-4)
+    np.testing.assert_allclose(new_mask.numpy(), fx["tr_mask_out"], atol=1e-4)
+    onehot = transform_labels_onehot(torch.from_numpy(fx["tr_labels"]), t1, "border")
+    np.testing.assert_allclose(onehot.numpy(), fx["tr_onehot_out"].astype(np.float32),
+                               atol=1e-3)  # the fixture stores float16
+
+
+# --------------------------------------------------------------- semantic augmentation
+def _cutout(cls: str, mask: np.ndarray) -> Cutout:
+    ys, xs = np.nonzero(mask)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    return Cutout(cls, int(y0), int(x0), mask[y0:y1, x0:x1].astype(bool))
+
+
+def test_semantic_augmentation_pass_matches_the_release() -> None:
+    fx = fixture("sem_aug")
+    cfg = SemAugConfig(frame2_blend="soft", sky_only_pass=False)
+    img1, img2, src = (torch.from_numpy(fx[k]) for k in ("img1", "img2", "img_src"))
+    sem_t = torch.from_numpy(fx["sem_tgt"]).long()
+    sem_s = torch.from_numpy(fx["sem_src"]).long()
+    flow, noc = torch.from_numpy(fx["flow"]), torch.from_numpy(fx["noc"])
+    b, _, h, w = img1.shape
+    target, extra = sky_prior(sem_t, flow.clone(), cfg)
+    st = PassSample(img1.clone(), img2.clone(), sem_t.clone(), sem_t.clone(), target,
+                    torch.zeros(b, 1, h, w), torch.zeros(b, 1, h, w))
+    for obj, cls in (("car", "vehicle"), ("pole", "pole")):
+        masks = fx[f"{obj}_mask"][:, 0]
+        entries = [make_entry(src[i], sem_s[i], flow[i], _cutout(cls, masks[i]),
+                              torch.device("cpu"), soft=True) for i in range(b)]
+        np.testing.assert_allclose(torch.stack([e["flow"] for e in entries]).numpy(),
+                                   fx[f"{obj}_mean_flow"], rtol=1e-5, atol=1e-6)
+        paste_slot(st, entries, torch.from_numpy(fx[f"{obj}_motion"]), cfg)
+    out = finish_sample(st, noc, extra, cfg)
+    np.testing.assert_allclose(out["img1"].numpy(), fx["out_img1"], atol=1e-6)
+    np.testing.assert_allclose(out["img2"].numpy(), fx["out_img2"], atol=1e-5)
+    np.testing.assert_array_equal(out["sem1"].numpy(), fx["out_sem1"])
+    np.testing.assert_allclose(out["sem2"][:, [0, 5, 10, 13]].numpy(), fx["out_sem2"],
+                               atol=1e-5)
+    assert float(fx["out_sem2_others"]) == 0 and float(out["sem2"][:, [1, 2, 3]].abs().max()) == 0
+    np.testing.assert_allclose(out["flow"].numpy(), fx["out_flow"], atol=1e-5)
+    np.testing.assert_allclose(out["valid"].numpy(), fx["out_valid"], atol=1e-6)
+
+
+@pytest.mark.parametrize("i", [0, 1])
+def test_object_finding_matches_the_release(i: int) -> None:
+    fx = fixture("sem_aug")
+    sem = fx["find/maps"][i]
+    cfg = SemAugConfig(box_size="extent")
+    ours = sorted((c.y0, c.x0, c.y0 + c.mask.shape[0], c.x0 + c.mask.shape[1],
+                   int(c.mask.sum())) for c in find_vehicles(sem, cfg))
+    assert ours == sorted(map(tuple, fx[f"find/vehicles{i}"].tolist()))
+    pole = np.zeros_like(sem)
+    for c in find_pole(sem, cfg):
+        pole[c.y0:c.y0 + c.mask.shape[0], c.x0:c.x0 + c.mask.shape[1]] = c.mask
+    np.testing.assert_array_equal(pole, fx[f"find/pole{i}"])
+    if i == 0:  # boxes on the bounds: this code's inclusive pixel counts keep more of them
+        assert len(find_vehicles(sem, SemAugConfig())) > len(ours)
+
+
+# --------------------------------------------------------------------------- optimiser
+class TinyNet(torch.nn.Module):
+    """The fixture's module: weights, biases and a parameter named neither."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv = torch.nn.Conv2d(2, 3, 3)
+        self.fc = torch.nn.Linear(4, 2)
+        self.gain = torch.nn.Parameter(torch.ones(3))
+
+
+def test_optimiser_groups_and_state_across_the_stage_switch_match_the_release() -> None:
+    fx = fixture("optimiser")
+    cfg = load_config(REPO / "training" / "configs" / "kitti_final.yaml")["optim"]
+    net = TinyNet()
+    with torch.no_grad():
+        for n, p in net.named_parameters():
+            p.copy_(torch.from_numpy(fx[f"init/{n}"]))
+    opt = build_adam(net, cfg, 2e-4)
+    names = {id(p): n for n, p in net.named_parameters()}
+    assert [",".join(names[id(p)] for p in g["params"]) for g in opt.param_groups] == list(
+        fx["groups"])
+    assert [g["weight_decay"] for g in opt.param_groups] == pytest.approx(list(fx["group_decay"]))
+    assert [g["eps"] for g in opt.param_groups] == pytest.approx(list(fx["group_eps"]))
+    for step in range(6):
+        if resets_at(cfg, [0, 3], step):  # the stage switch at iteration 3
+            opt = build_adam(net, cfg, 2e-4)
+        opt.zero_grad()
+        for n, p in net.named_parameters():
+            p.grad = torch.from_numpy(fx[f"grad{step}/{n}"])
+        opt.step()
+        for n, p in net.named_parameters():
+            np.testing.assert_allclose(p.detach().numpy(), fx[f"param{step}/{n}"], atol=1e-7,
+                                       err_msg=f"step {step} {n}")
+    for n, p in net.named_parameters():
+        np.testing.assert_allclose(opt.state[p]["exp_avg"].numpy(), fx[f"exp_avg/{n}"],
+                                   atol=1e-9)
+        np.testing.assert_allclose(opt.state[p]["exp_avg_sq"].numpy(), fx[f"exp_avg_sq/{n}"],
+                                   atol=1e-12)
+    assert resets_at(cfg, [0, 3], 3) and not resets_at(cfg, [0, 3], 0)
+    assert not resets_at({"reset_at_stage_switch": False}, [0, 3], 3)
+
+
+# -------------------------------------------------------------------------- evaluation
+def _check_evaluation(fx: dict[str, np.ndarray], prefix: str = "") -> None:
+    gt = fx[f"{prefix}gt"].astype(np.float32)
+    masks = fx[f"{prefix}gt_masks"]
+    pred = fx[f"{prefix}pred"].astype(np.float32)
+    results = [evaluate_pair(resize_flow_half_pixel(pred[i], gt.shape[1:3]), gt[i],
+                             masks[i, ..., 0], masks[i, ..., 1]) for i in range(len(gt))]
+    summary = aggregate(results, empty_occ="zero")
+    for key in ("EPE_all", "EPE_noc", "EPE_occ", "Fl_all", "Fl_noc"):
+        assert summary[key] == pytest.approx(float(fx[f"{prefix}{key}"]), rel=1e-5), key
+    # this code's mean leaves the image without occluded pixels out: another EPE_occ
+    assert aggregate(results)["EPE_occ"] > summary["EPE_occ"] * 1.2
+    # and this code's resize (align_corners) scores the same predictions differently
+    aligned = [evaluate_pair(resize_flow(torch.from_numpy(pred[i]).permute(2, 0, 1)[None],
+                                         gt.shape[1:3])[0].permute(1, 2, 0).numpy(),
+                             gt[i], masks[i, ..., 0], masks[i, ..., 1]) for i in range(len(gt))]
+    assert abs(aggregate(aligned, empty_occ="zero")["EPE_all"] - summary["EPE_all"]) > 0.05
+
+
+def test_evaluation_matches_the_release() -> None:
+    _check_evaluation(fixture("evaluation"))
+
+
+# ------------------------------------------------------------------ held-out check
+def test_held_out_release_numbers() -> None:
+    """Another seed and size, not looked at while the code was matched to the fixtures
+    above: every loss term, the AR term and the evaluation at once."""
+    fx = fixture("heldout")
+    for name in PHOTO:
+        _check_photometric(fx, name)
+    pred, target, noc = (torch.from_numpy(fx[k]) for k in ("ar_pred", "ar_target", "ar_noc"))
+    assert float(ar_loss(pred, target, noc, "mean")) == pytest.approx(float(fx["ar_loss"]),
+                                                                      rel=RTOL)
+    _check_evaluation(fx, "eval/")
+
+
+# ------------------------------------------------------------ configs, docs, dry run
+CONFIGS = REPO / "training" / "configs"
+PAPER = sorted([*CONFIGS.glob("kitti_*.yaml"), *CONFIGS.glob("cityscapes_*.yaml"),
+                CONFIGS / "base_kitti_release.yaml", CONFIGS / "base_cityscapes.yaml"])
+OURS = sorted([CONFIGS / "base_kitti.yaml", *CONFIGS.glob("synth_*.yaml"),
+               *CONFIGS.glob("adapt*.yaml")])
+
+
+@pytest.mark.parametrize("path", PAPER, ids=[p.stem for p in PAPER])
+def test_every_paper_config_selects_the_release(path: Path) -> None:
+    cfg = load_config(path)
+    assert set(behaviour(cfg).values()) == {"release"}
+    if path.stem.startswith("cityscapes") or path.stem == "base_cityscapes":
+        assert [p["type"] for p in cfg["optim"]["lr"]] == ["onecycle"]
+    else:
+        stage_b = cfg["data"]["stages"][1]["dataset"]
+        assert [(d["year"], d["splits"]) for d in stage_b["datasets"]] == [
+            (2015, ["training"]), (2012, ["training"])]
+
+
+@pytest.mark.parametrize("path", OURS, ids=[p.stem for p in OURS])
+def test_synthetic_and_adapt_recipes_keep_this_codes_behaviour(path: Path) -> None:
+    assert set(behaviour(load_config(path)).values()) == {"this code"}
+
+
+def test_every_release_paragraph_names_its_switches() -> None:
+    text = (REPO / "docs" / "method.md").read_text()
+    paragraphs = [p for p in text.split("\n\n") if p.startswith("**Release:**")]
+    assert len(paragraphs) == 7
+    named = set()
+    for p in paragraphs:
+        keys = set(re.findall(r"`([a-z_]+\.[a-z_0-9]+)`", p)) & {s.key for s in SWITCHES}
+        assert keys, p[:60]
+        named |= keys
+    assert named == {s.key for s in SWITCHES}
+
+
+def test_dry_run_prints_every_key_with_its_source_and_creates_nothing(tmp_path, capsys,
+                                                                      monkeypatch) -> None:
+    from semarflow_ros.cli import main
+
+    monkeypatch.chdir(REPO)
+    out = tmp_path / "run"
+    rc = main(["train", "training/configs/kitti_final.yaml", "--dry-run", "--out", str(out),
+               "--set", "optim.batch_size=2"])
+    text = capsys.readouterr().out
+    assert rc == 0 and not out.exists()
+    lines = text.splitlines()
+    assert "optim.batch_size: 2  # --set" in lines
+    assert "optim.eps: 1e-07  # training/configs/base_kitti_release.yaml" in lines
+    assert 'model.variant: "final"  # training/configs/kitti_final.yaml' in lines
+    assert "ar.start: 50000  # training/configs/base_kitti.yaml" in lines
+    assert "run.deterministic: false  # default" in lines
+    for sw in SWITCHES:
+        assert any(line.startswith(f"# {sw.key}: ") and "= release" in line for line in lines)
