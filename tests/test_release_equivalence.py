@@ -36,8 +36,10 @@ from training.losses import (
 )
 from training.optimizer import build_adam, resets_at
 from training.release_switches import SWITCHES, behaviour
+from training.schedule import lr_at
 from training.semantic_aug import (
     Cutout,
+    OccluderCache,
     PassSample,
     SemAugConfig,
     find_pole,
@@ -45,6 +47,7 @@ from training.semantic_aug import (
     finish_sample,
     make_entry,
     paste_slot,
+    semantic_augment,
     sky_prior,
 )
 
@@ -155,9 +158,14 @@ def test_affine_draws_follow_the_release_distribution() -> None:
     # two samples of 20000: a KS distance above 0.025 has p < 1e-4 for equal distributions
     assert _cdf_gap(_thetas(t1, h, w), fx["theta1_q"], fx["quantiles"]) < 0.025
     assert _cdf_gap(_thetas(t2, h, w), fx["theta2_q"], fx["quantiles"]) < 0.025
-    # the test can tell: this code's pixel-space draws are another distribution
+    # the test can tell: this code's pixel-space draws, or a uniform between-frame
+    # rotation, are other distributions
     px = sample_params(20000, h, w, ARConfig(), torch.Generator().manual_seed(7), "cpu")
     assert _cdf_gap(_thetas(px.t1, h, w), fx["theta1_q"], fx["quantiles"]) > 0.1
+    cfg.rotate_between_draw = "uniform"
+    _, u2 = sample_normalised(20000, h, w, cfg, torch.Generator().manual_seed(7), "cpu",
+                              _rotation_between)
+    assert _cdf_gap(_thetas(u2, h, w), fx["theta2_q"], fx["quantiles"]) > 0.1
 
 
 def test_flow_mask_and_label_warps_match_the_release() -> None:
@@ -229,6 +237,56 @@ def test_object_finding_matches_the_release(i: int) -> None:
     np.testing.assert_array_equal(pole, fx[f"find/pole{i}"])
     if i == 0:  # boxes on the bounds: this code's inclusive pixel counts keep more of them
         assert len(find_vehicles(sem, SemAugConfig())) > len(ours)
+
+
+def _scene(h: int = 256, w: int = 832) -> np.ndarray:
+    sem = np.zeros((h, w), np.uint8)
+    sem[100:170, 100:200] = 13
+    sem[100:170, 400:520] = 13
+    return sem
+
+
+def test_one_random_vehicle_per_image_is_cached() -> None:
+    """sem_aug.vehicles_cached: the release caches one random vehicle per image."""
+    sem = torch.from_numpy(np.stack([_scene(), _scene()]))
+    img, flow = torch.rand(2, 3, 256, 832), torch.zeros(2, 2, 256, 832)
+    picked = set()
+    for seed in range(6):
+        cache = OccluderCache(("vehicle",), 10)
+        cfg = SemAugConfig(poles=False, vehicles_cached="one_random")
+        assert cache.add_batch(img, sem, flow, cfg, torch.Generator().manual_seed(seed)) == 2
+        picked |= {int(e["pos"][1]) for e in cache.entries["vehicle"]}
+    assert picked == {100, 400}  # either vehicle can be the one
+    cache = OccluderCache(("vehicle",), 10)
+    assert cache.add_batch(img, sem, flow, SemAugConfig(poles=False), torch.Generator()) == 4
+
+
+def test_distinct_draws_and_no_sky_only_pass() -> None:
+    """sem_aug.entry_draw distinct: B different entries per class (as the release's
+    np.random.choice(replace=False)); sky_only_pass false: no pass before a cache is full."""
+    cache = OccluderCache(("vehicle",), 4)
+    for i in range(4):
+        cache.entries["vehicle"].append({"i": torch.tensor(i)})
+    for seed in range(20):
+        got = cache.sample_batch("vehicle", 4, "distinct", torch.Generator().manual_seed(seed))
+        assert sorted(int(e["i"]) for e in got) == [0, 1, 2, 3]
+    empty = OccluderCache(("vehicle",), 4)
+    args = (torch.rand(1, 3, 64, 128), torch.rand(1, 3, 64, 128),
+            torch.full((1, 64, 128), 10), torch.full((1, 64, 128), 10),
+            torch.zeros(1, 2, 64, 128), torch.ones(1, 1, 64, 128), empty)
+    off = SemAugConfig(poles=False, sky_only_pass=False)
+    assert semantic_augment(*args, off, torch.Generator()) is None
+    assert semantic_augment(*args, SemAugConfig(poles=False), torch.Generator()) is not None
+
+
+def test_learning_rate_schedules_match_the_release() -> None:
+    """Stage B's OneCycle (KITTI) and the single OneCycle over 200k iterations (Cityscapes)."""
+    fx = fixture("schedule")
+    for name, config in (("kitti", "kitti_final"), ("cityscapes", "cityscapes_final")):
+        cfg = load_config(REPO / "training" / "configs" / f"{config}.yaml")
+        ours = [lr_at(int(i), cfg["optim"]["lr"], int(cfg["optim"]["iters"]))
+                for i in fx[f"{name}_iters"]]
+        np.testing.assert_allclose(ours, fx[f"{name}_lr"], rtol=1e-9, err_msg=name)
 
 
 # --------------------------------------------------------------------------- optimiser

@@ -338,6 +338,40 @@ def optimiser(rel) -> dict[str, np.ndarray]:
     return out
 
 
+SCHEDULE_ITERS = {
+    "kitti": [0, 99999, 100000, 100001, 104998, 104999, 105000, 105001, 150000, 199999],
+    "cityscapes": [0, 1, 5000, 9998, 9999, 10000, 10001, 100000, 150000, 199998, 199999],
+}
+
+
+def schedule(rel) -> dict[str, np.ndarray]:
+    """The learning rate the release's BaseTrainer gives each iteration (kitti_base.json:
+    lr 2e-4, OneCycleLR max 4e-4, pct_start 0.05, linear, no momentum cycling; epoch_size
+    1000): KITTI's constant stage A and a OneCycle over stage B's 100 epochs after the new
+    optimiser; Cityscapes' one dataset, whose OneCycle spans all 200 epochs."""
+    from utils.one_cycle_lr import OneCycleLR
+
+    out = {}
+    for name, stages in (("kitti", [100, 100]), ("cityscapes", [200])):
+        lrs, it = [], 0
+        for i_set, epochs in enumerate(stages):
+            opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=2e-4)
+            if i_set < len(stages) - 1:  # BaseTrainer._create_scheduler: not the last set
+                sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=1)
+            else:
+                sched = OneCycleLR(opt, max_lr=4e-4, pct_start=0.05, cycle_momentum=False,
+                                   anneal_strategy="linear", epochs=epochs,
+                                   steps_per_epoch=1000)
+            for _ in range(epochs * 1000):
+                lrs.append(opt.param_groups[0]["lr"])
+                opt.step()
+                sched.step()
+                it += 1
+        out[f"{name}_iters"] = np.array(SCHEDULE_ITERS[name])
+        out[f"{name}_lr"] = np.array(lrs)[SCHEDULE_ITERS[name]]
+    return out
+
+
 # ------------------------------------------------------------------------- evaluation
 def evaluation(rel, seed: int) -> dict[str, np.ndarray]:
     """utils/flow_utils.evaluate_flow on three predictions at network size against
@@ -378,6 +412,7 @@ def main() -> None:
         "sem_aug": {**sem_aug(rel), **{f"find/{k}": v for k, v in object_finding(rel).items()}},
         "optimiser": optimiser(rel),
         "evaluation": evaluation(rel, 2),
+        "schedule": schedule(rel),
     }
     held = pyramid_inputs(100, 1, 48, 80, 5.0)  # the held-out check: another seed and size
     files["heldout"] = {**held, **photometric(rel, held), **ar_term(101),
