@@ -31,6 +31,14 @@ V2_PAIR_SHA = {
         "9d168367cde675b377b98bfc9f36dfb7c5782adbf81d386f49e85a7156823e0e",
 }
 V2_SEQ_SHA = "58780bd804ad63e1e513eb9655ff3f56093513a082304afc4d814ea3244b6adb"
+# sha256 of generator-3 output recorded while the long run trained on it
+# (runs/synth_cache/semarflow-synth-3): a resumed run must keep rendering the same pairs
+V3_PAIR_SHA = {
+    (3, (96, 320), True): "ab53381b4eb0cf1d1128bc7a771b1c0e6ce05ad367f64200e20af1d7ee88332c",
+    (1000123, (64, 208), False):
+        "e45d20809bfbf0c9a81061a36d19d6cb7bdb1089d33d786b22e8c3db8abfd476",
+}
+V3_SEQ_SHA = "dc28d02448908b06b06a862385b0243e83ca7cd3716cf24f07e6d42bc8f319bb"
 GEOMETRY_KEYS = ("sem1", "sem2", "flow_occ", "valid_occ", "valid_noc", "obj_map")
 SIZE = (96, 320)
 SEEDS = (3, 11, 20)
@@ -52,6 +60,13 @@ def test_generator_2_is_byte_identical_to_before():
         assert pair_sha(render_pair(seed, size, noise=noise, generator=2)) == sha
     seq = render_sequence(5, 3, (48, 96), noise=True, with_flow=True, generator=2)
     assert sequence_sha(seq) == V2_SEQ_SHA
+
+
+def test_generator_3_is_byte_identical_to_before():
+    for (seed, size, noise), sha in V3_PAIR_SHA.items():
+        assert pair_sha(render_pair(seed, size, noise=noise, generator=3)) == sha
+    seq = render_sequence(5, 3, (48, 96), noise=True, with_flow=True, generator=3)
+    assert sequence_sha(seq) == V3_SEQ_SHA
 
 
 def test_generator_3_keeps_generator_2_geometry_and_changes_appearance(pairs):
