@@ -22,6 +22,8 @@ from training.affine_release import _to_pixels, sample_normalised
 from training.augment import (
     ARConfig,
     _rotation_between,
+    ar_transform,
+    jitter,
     sample_params,
     transform_flow,
     transform_labels_onehot,
@@ -166,6 +168,43 @@ def test_affine_draws_follow_the_release_distribution() -> None:
     _, u2 = sample_normalised(20000, h, w, cfg, torch.Generator().manual_seed(7), "cpu",
                               _rotation_between)
     assert _cdf_gap(_thetas(u2, h, w), fx["theta2_q"], fx["quantiles"]) > 0.1
+
+
+def test_ar_noise_follows_the_release_distribution() -> None:
+    """ar.noise_std 0.04: the per-image noise std on a flat frame, U(0, 0.04) as released
+    (the release draws one std per batch, this code one per image: same per-image law)."""
+    fx = fixture("ar_transform")
+    n, h, w = 2000, 16, 32  # the release's 24 x 48 frames give its std to within 3 %
+    grey = torch.full((n, 3, h, w), 0.5)
+    zeros = torch.zeros(n, 2, h, w)
+    tr = ar_transform(grey, grey, None, None, zeros, torch.ones(n, 1, h, w),
+                      release_ar_config(), torch.Generator().manual_seed(3))
+    stds = (tr["img1"] - tr["img1"].mean((1, 2, 3), keepdim=True)).flatten(1).std(1)
+    gap = np.abs((stds.numpy()[:, None] <= fx["noise_std_q"][None]).mean(0) - fx["quantiles"])
+    assert gap.max() < 0.12  # KS distance, 400 release draws against 2000: p < 0.001
+    tr = ar_transform(grey, grey, None, None, zeros, torch.ones(n, 1, h, w), ARConfig(),
+                      torch.Generator().manual_seed(3))
+    stds = (tr["img1"] - tr["img1"].mean((1, 2, 3), keepdim=True)).flatten(1).std(1)
+    gap = np.abs((stds.numpy()[:, None] <= fx["noise_std_q"][None]).mean(0) - fx["quantiles"])
+    assert gap.max() > 0.3  # this code's 0.02
+
+
+def test_jitter_before_the_warp_gives_the_semantic_augmentation_its_background() -> None:
+    """sem_aug.background jittered: as the release's loader, the frames are jittered and
+    blurred before the AR pass's spatial warp, and those unwarped frames are returned for
+    the third pass and the cache."""
+    cfg = release_ar_config()
+    img1, img2 = torch.rand(3, 3, 32, 64), torch.rand(3, 3, 32, 64)
+    zeros, ones = torch.zeros(3, 2, 32, 64), torch.ones(3, 1, 32, 64)
+    tr = ar_transform(img1, img2, None, None, zeros, ones, cfg,
+                      torch.Generator().manual_seed(5), jitter_first=True)
+    prm = sample_params(3, 32, 64, cfg, torch.Generator().manual_seed(5), "cpu")
+    torch.testing.assert_close(tr["jittered1"], jitter(img1, prm))
+    torch.testing.assert_close(tr["jittered2"], jitter(img2, prm))
+    assert not torch.allclose(tr["jittered1"], img1)
+    plain = ar_transform(img1, img2, None, None, zeros, ones, cfg,
+                         torch.Generator().manual_seed(5))
+    assert "jittered1" not in plain
 
 
 def test_flow_mask_and_label_warps_match_the_release() -> None:

@@ -200,6 +200,25 @@ def ar_transform(rel) -> dict[str, np.ndarray]:
     return out
 
 
+def ar_noise(rel) -> dict[str, np.ndarray]:
+    """The per-image std of the noise RandomAffineFlow.forward adds (add_noise: true) to a
+    flat grey frame, over 400 single-image batches (its std is U(0, 0.04) per batch)."""
+    np.random.seed(0)
+    torch.manual_seed(0)
+    st = rel["sp"].RandomAffineFlow(ST_CFG, addnoise=True)
+    find = st.find_invalid
+    st.find_invalid = lambda **kw: find(**kw).to(torch.uint8)
+    h, w = 24, 48
+    stds = []
+    for _ in range(400):
+        data = {"imgs": [torch.full((1, 3, h, w), 0.5), torch.full((1, 3, h, w), 0.5)],
+                "sems": [torch.zeros(1, 19, h, w)] * 2, "flows_f": [torch.zeros(1, 2, h, w)],
+                "masks_f": [torch.ones(1, 1, h, w)]}
+        img = st(data)["imgs"][0]
+        stds.append(float((img - 0.5).std()))
+    return {"noise_std_q": np.quantile(stds, QUANTILES), "noise_size": np.array([h, w])}
+
+
 # ------------------------------------------------------------------ semantic augmentation
 SEM_CLASSES = (0, 5, 10, 13)  # road, pole, sky, car: the only classes of the fixture
 
@@ -408,7 +427,7 @@ def main() -> None:
     inp = pyramid_inputs(0, 2, 32, 64, 3.0)
     files = {
         "photometric": {**inp, **photometric(rel, inp), **ar_term(1)},
-        "ar_transform": ar_transform(rel),
+        "ar_transform": {**ar_transform(rel), **ar_noise(rel)},
         "sem_aug": {**sem_aug(rel), **{f"find/{k}": v for k, v in object_finding(rel).items()}},
         "optimiser": optimiser(rel),
         "evaluation": evaluation(rel, 2),
