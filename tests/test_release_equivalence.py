@@ -462,3 +462,15 @@ def test_dry_run_prints_every_key_with_its_source_and_creates_nothing(tmp_path, 
     assert "run.deterministic: false  # default" in lines
     for sw in SWITCHES:
         assert any(line.startswith(f"# {sw.key}: ") and "= release" in line for line in lines)
+
+
+@pytest.mark.parametrize("override", ["ar.flow_l1=half", "sem_aug.frame2_blend=blurred",
+                                      "optim.eps=0", "ar.noise_std=-0.1",
+                                      "sem_aug.cache_size=2"])
+def test_a_bad_switch_value_is_one_input_error(override: str) -> None:
+    from semarflow_core.errors import InputError
+
+    with pytest.raises(InputError, match=override.split("=")[0].replace("cache_size",
+                                                                        "entry_draw")):
+        load_config(CONFIGS / "kitti_final.yaml", [override])
+

@@ -267,6 +267,9 @@ def validate(cfg: dict[str, Any]) -> None:
         raise InputError(f"run.amp must be auto, none, bf16 or fp16, got {cfg['run']['amp']!r}")
     _validate_augment(cfg["data"])
     _validate_terms(cfg["loss"])
+    from training.release_switches import check_switches
+
+    check_switches(cfg)  # docs/method.md, "Release:" paragraphs
     for key in ("occlusion_before", "occlusion_after"):
         if cfg["loss"][key] not in ("fb", "range"):
             raise InputError(f"loss.{key} must be 'fb' or 'range'")

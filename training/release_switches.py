@@ -61,3 +61,25 @@ def behaviour(cfg: dict[str, Any]) -> dict[str, str]:
         out[sw.key] = ("release" if v == sw.release else "this code" if v == sw.ours
                        else "other")
     return out
+
+
+def check_switches(cfg: dict[str, Any]) -> None:
+    """Each switch takes this code's value or the release's (numbers: any positive eps, a
+    noise std >= 0); `sem_aug.entry_draw: distinct` needs a cache at least one batch big.
+    Raises InputError naming the key."""
+    from semarflow_core.errors import InputError
+
+    for sw in SWITCHES:
+        v = value_at(cfg, sw.key)
+        if isinstance(sw.ours, (bool, str)):
+            if v not in (sw.ours, sw.release) or type(v) is not type(sw.ours):
+                raise InputError(f"{sw.key} must be {sw.ours!r} (this code) or "
+                                 f"{sw.release!r} (the release), got {v!r}")
+        elif not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0 or (
+                sw.key == "optim.eps" and v <= 0):
+            bound = "> 0" if sw.key == "optim.eps" else ">= 0"
+            raise InputError(f"{sw.key} must be a number {bound}, got {v!r}")
+    if (cfg["sem_aug"]["entry_draw"] == "distinct"
+            and int(cfg["sem_aug"]["cache_size"]) < int(cfg["optim"]["batch_size"])):
+        raise InputError("sem_aug.entry_draw distinct draws a batch of different entries: "
+                         "sem_aug.cache_size must be >= optim.batch_size")
