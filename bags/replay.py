@@ -37,6 +37,7 @@ from bags.frames import SyncedFrames
 from bags.reader import BagReader
 from bags.writer import BagWriter, check_bag_output
 from semarflow_core import image_msg
+from semarflow_core.blank_maps import NO_SEMANTICS, BlankMapModel
 from semarflow_core.boundaries import BoundarySettings
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import exclusive_output
@@ -318,7 +319,9 @@ def replay_bag(
             estimator = _build_estimator(checkpoint, device, precision, input_size, engine,
                                          refine)
         uses_sem = bool(estimator.uses_semantics)
-        if uses_sem:
+        if uses_sem and semantic_topic == NO_SEMANTICS:  # camera only: blank label maps
+            uses_sem, estimator = False, BlankMapModel(estimator)
+        elif uses_sem:
             bag_topics.require_semantic_topic(reader, semantic_topic, model_optional=True)
             bag_topics.check_lossless_semantic(reader, semantic_topic)
         start_ns = None if start_s is None else reader.start_ns + round(start_s * 1e9)

@@ -45,6 +45,7 @@ from bags.errors import BagError
 from bags.frames import SyncedFrames
 from bags.reader import BagReader
 from bags.segments import SequenceSplitter
+from semarflow_core.blank_maps import NO_SEMANTICS, blank_labels
 from semarflow_core.dataset_layout import SEQUENCE_FORMAT, SequenceLayout, frame_name
 from semarflow_core.errors import InputError
 from semarflow_core.fileutil import atomic_write, check_distinct, check_outputs, exclusive_output
@@ -185,6 +186,8 @@ def _write_png(path: Path, img: np.ndarray, compression: int) -> None:
 def require_topics(reader: BagReader, opts: ConvertOptions) -> None:
     """Raise BagError unless the open bag has the image and semantic topics of `opts`."""
     bag_topics.require_camera_topic(reader, opts.image_topic)
+    if opts.semantic_topic == NO_SEMANTICS:  # camera only: blank label maps are written
+        return
     bag_topics.require_semantic_topic(reader, opts.semantic_topic)
     bag_topics.check_lossless_semantic(reader, opts.semantic_topic)
 
@@ -226,7 +229,8 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
 
     with BagReader(bag) as reader:
         require_topics(reader, opts)
-        frames = SyncedFrames(reader, opts.image_topic, opts.semantic_topic, skipped,
+        semantic = None if opts.semantic_topic == NO_SEMANTICS else opts.semantic_topic
+        frames = SyncedFrames(reader, opts.image_topic, semantic, skipped,
                               semantic_format=opts.semantic_format,
                               sync_tolerance_s=opts.sync_tolerance_s, queue_size=60,
                               max_frame_gap_s=opts.max_frame_gap_s)
@@ -276,7 +280,8 @@ def _write_frame(layout: SequenceLayout, split: SequenceSplitter, frame: Frame,
         res.reused += 1
     else:
         _write_png(img_path, cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), compression)
-        _write_png(sem_path, frame.labels, compression)
+        labels = blank_labels(frame.rgb.shape) if frame.labels is None else frame.labels
+        _write_png(sem_path, labels, compression)
     split.rows.append((name, frame.stamp_ns))
 
 

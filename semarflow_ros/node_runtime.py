@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CompressedImage, Image
 
 from semarflow_core import pipeline
+from semarflow_core.blank_maps import BlankMapModel
 from semarflow_core.errors import SemarflowError
 from semarflow_core.sync import StampSynchronizer
 from semarflow_ros import node_params
@@ -66,29 +67,6 @@ def descriptor(spec: node_params.ParamSpec, read_only: bool | None = None) -> Pa
         d.integer_range = [IntegerRange(
             from_value=int(spec.lo), to_value=int(spec.hi), step=max(spec.step, 1))]
     return d
-
-
-class BlankMapModel:
-    """The estimator, with all-ignore (255) label maps for frames that have none.
-
-    A model with semantic input needs a map per frame; camera-only operation and the
-    semantic fallback hand it blank maps, which it was trained with (10 % of the pairs,
-    docs/training.md). The frames keep `labels=None`, so their motion boundaries are
-    ungated (`pipeline.PairOutputs.motion_boundary`)."""
-
-    def __init__(self, estimator: Any) -> None:
-        self.estimator = estimator
-
-    def estimate(self, image1: np.ndarray, image2: np.ndarray, labels1: Any = None,
-                 labels2: Any = None, backward: bool = False) -> Any:
-        if self.estimator.uses_semantics:
-            labels1 = _blank_if_none(labels1, image1)
-            labels2 = _blank_if_none(labels2, image2)
-        return self.estimator.estimate(image1, image2, labels1, labels2, backward=backward)
-
-
-def _blank_if_none(labels: np.ndarray | None, image: np.ndarray) -> np.ndarray:
-    return np.full(image.shape[:2], 255, np.uint8) if labels is None else labels
 
 
 class FlowRuntime(FlowIO):

@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera topic: sensor_msgs/Image, or CompressedImage (JPEG/PNG, "
                              "e.g. /camera/image_raw/compressed)")
     parser.add_argument("--semantic-topic", default="/camera/semantic",
-                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage")
+                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage; "
+                             "none: camera only (all-ignore label maps written: docs/bags.md)")
     add_label_format_argument(parser, help="ids in the bag's semantic maps (written as "
                               "trainIds)")
     parser.add_argument("--stride", type=int, default=1, metavar="K",

@@ -29,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera topic: sensor_msgs/Image, or CompressedImage (JPEG/PNG, "
                              "e.g. /camera/image_raw/compressed)")
     parser.add_argument("--semantic-topic", default="/camera/semantic",
-                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage")
+                        help="label-map topic: sensor_msgs/Image, or a PNG CompressedImage; "
+                             "none: camera only (all-ignore label maps, ungated motion "
+                             "boundaries, less precise flow: docs/node.md)")
     parser.add_argument("--gt-topic", default=None,
                         help="ground-truth flow topic for EPE / Fl (default /ground_truth/flow, "
                              "used when present; a topic given here must be in the bag)")
