@@ -62,12 +62,18 @@ TINY = {"sizes": "64x192", "batch": 2, "workers": 1, "prefetch": 2, "train_size"
         "train_crop": "64x128", "val_pairs": 2, "warmup": 0, "rounds": 1, "per_round": 1,
         "compile_budget": 2.0, "save_every": 5.0, "val_every": 8.0, "reserve": 6.0,
         "warmup_steps": 2, "inference_budget": 20.0}
-DEFAULTS = {"sizes": "256x832,384x1280", "batch": 16, "workers": max(1, (os.cpu_count() or 2)
-                                                                       - 2),
-            "prefetch": 8, "train_size": None, "train_crop": None, "val_pairs": 16,
-            "warmup": 5, "rounds": 5, "per_round": 10, "compile_budget": 120.0,
-            "save_every": 60.0, "val_every": 90.0, "reserve": 40.0, "warmup_steps": 20,
-            "inference_budget": 210.0}
+DEFAULTS = {"sizes": "256x832,384x1280", "batch": 8,
+            "workers": max(1, (os.cpu_count() or 2) - 2), "prefetch": 16, "train_size": None,
+            "train_crop": None, "val_pairs": 16, "warmup": 5, "rounds": 5, "per_round": 10,
+            "compile_budget": 90.0, "save_every": 60.0, "val_every": 90.0, "reserve": 40.0,
+            "warmup_steps": 20, "inference_budget": 180.0}
+# What the plan rests on, measured on the 2-core CPU (docs/training.md, "A training stretch
+# on a GPU machine"): FLOPs counted with torch.utils.flop_counter (multiply + add = 2),
+# the generator's seconds per 256 x 832 pair on one core, the CPU's seconds per sample.
+CPU_ESTIMATE = {"forward_gflop": {"256x832": 56.1, "384x1280": 129.4},
+                "train_gflop_per_sample_192x448": 272.0, "render_s_per_pair_one_core": 0.5,
+                "cpu_train_s_per_sample_2_threads": 3.0,
+                "paper_ms_per_pair_2080ti_256x832": 16.8}
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -124,6 +130,10 @@ class Run:
             "status": "running", "budget_s": self.deadline.total, "started": time.time(),
             "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
             "environment": report.environment(self.device), "inference": {}, "phases": {},
+            "plan": {"inference_budget_s": args.inference_budget,
+                     "compile_budget_s": args.compile_budget, "reserve_s": args.reserve,
+                     "render_limited_samples_per_s": args.workers
+                     / CPU_ESTIMATE["render_s_per_pair_one_core"], "cpu": CPU_ESTIMATE},
             "errors": []}
         self.write_report()
 
@@ -225,6 +235,7 @@ class Run:
         st.note(f"# device_run: stopped at iteration {st.trainer.iteration} "
                 f"({st.steps} steps; time budget)")
         self.rep["phases"]["last_save_s"] = st.save()
+        st.close()
         self.rep["phases"]["training_s"] = time.perf_counter() - t0
         log(f"training stopped at iteration {st.trainer.iteration} after {st.steps} steps")
 

@@ -74,7 +74,7 @@ class Runner:
     """A variant made ready: per-pair inputs on the device and a forward on them."""
 
     def __init__(self, variant: Variant, ckpt: Any, device: torch.device,
-                 pairs: list[RefPair]) -> None:
+                 pairs: list[RefPair], fuse: bool = True) -> None:
         self.variant, self.device = variant, device
         self.is_cuda = device.type == "cuda"
         v = variant
@@ -90,7 +90,8 @@ class Runner:
         if v.how == "weights":
             from semarflow_core.engines.torch_engine import prepare_for_inference
 
-            self.model = prepare_for_inference(ckpt.build_model(), device.type, v.precision)
+            self.model = prepare_for_inference(ckpt.build_model(), device.type, v.precision,
+                                               fuse=fuse)
             dtype = DTYPES[v.precision]
         else:
             self.model = ckpt.build_model().to(device).eval()
@@ -305,7 +306,8 @@ def compile_child_main(args: Any) -> int:
     for size in args.sizes:
         pairs, _ = load_reference(size)
         base = Runner(VARIANT_BY_NAME[BASELINE], ckpt, device, pairs)
-        runner = Runner(VARIANT_BY_NAME[args.variant], ckpt, device, pairs)
+        # unfused (the CPU's conv + LeakyReLU fusion is opaque to the compiler)
+        runner = Runner(VARIANT_BY_NAME[args.variant], ckpt, device, pairs, fuse=False)
         runner.model = torch.compile(runner.model, dynamic=False)
         label = f"compiled[{args.variant}]"
         calls = {BASELINE: base.call, label: runner.call}

@@ -60,7 +60,7 @@ class MemorySet(Dataset):
     """A validation set rendered once (in worker processes) and kept in memory."""
 
     def __init__(self, base: Dataset, workers: int) -> None:
-        loader = DataLoader(base, batch_size=None, num_workers=workers,
+        loader = DataLoader(base, batch_size=None, num_workers=workers, collate_fn=_as_is,
                             worker_init_fn=_quiet_worker if workers else None)
         self.items = list(loader)
         self.has_semantics = getattr(base, "has_semantics", True)
@@ -70,6 +70,11 @@ class MemorySet(Dataset):
 
     def __getitem__(self, idx: int) -> dict[str, Any]:
         return self.items[idx]
+
+
+def _as_is(item: Any) -> Any:
+    """No conversion: validation items keep their numpy ground truth."""
+    return item
 
 
 def _quiet_worker(_: int) -> None:
@@ -231,6 +236,10 @@ class Stretch:
                     start_iteration=self.start_iteration)
         save_checkpoint(self.out.path / CHECKPOINT, tr.mcfg, weights, meta)
         return time.perf_counter() - t0
+
+    def close(self) -> None:
+        """Stop the render workers (dropping the iterator shuts them down)."""
+        self.loader = None
 
     def summary(self) -> dict[str, Any]:
         tr = self.trainer
