@@ -16,12 +16,13 @@ from semarflow_ros.cli import main
 from training.datasets import build_dataset
 from training.synth import (
     GENERATOR_VERSION_3,
+    camera_detail,
     generate_scene,
     generator_name,
     render_pair,
     render_sequence,
 )
-from training.synth import textures_v3 as tx3
+from training.synth.tone import tone
 
 # sha256 of generator-2 output recorded before generator 3 existed (the long run trains on
 # runs/synth_cache/semarflow-synth-2: its pairs must never change)
@@ -78,7 +79,7 @@ def test_generator_3_keeps_generator_2_geometry_and_changes_appearance(pairs):
         assert p3["meta"]["generator"] == GENERATOR_VERSION_3
     s2, s3 = generate_scene(3, 2), generate_scene(3, 3)
     assert s3.version == 3 and s2.objects == s3.objects and s2.ego == s3.ego
-    lo, hi = tx3.TONE_CONTRAST
+    lo, hi = camera_detail.TONE_CONTRAST
     assert lo <= s3.tone_contrast <= hi and (s2.tone_contrast, s2.tone_gamma) == (1.0, 1.0)
 
 
@@ -102,10 +103,10 @@ def test_generator_3_frames_carry_more_texture(pairs):
 
 def test_tone_curve_is_identity_at_one_and_monotonic():
     x = np.linspace(0.0, 1.2, 50, dtype=np.float32)[:, None].repeat(3, 1)
-    assert tx3.tone(x, 1.0, 1.0) is x
-    y = tx3.tone(x, 1.3, 1.3)
+    assert tone(x, 1.0, 1.0) is x
+    y = tone(x, 1.3, 1.3)
     assert y.dtype == np.float32 and (np.diff(y[:, 0]) >= 0).all()
-    assert tx3.tone(np.full((1, 3), 0.3, np.float32), 1.4, 1.0)[0, 0] == pytest.approx(0.3)
+    assert tone(np.full((1, 3), 0.3, np.float32), 1.4, 1.0)[0, 0] == pytest.approx(0.3)
 
 
 def test_generator_3_ground_truth_is_exact(pairs):

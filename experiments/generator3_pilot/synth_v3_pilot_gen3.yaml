@@ -1,4 +1,4 @@
-# Pilot: do generator 3's frames (real-camera texture contrast and tone, textures_v3;
+# Pilot: do generator 3's frames (real-camera texture contrast and tone, camera_detail.py;
 # docs/training.md "Generator version 3") teach a precision that transfers to real frames
 # better than generator 2's? Two branches of the long run at equal budget: 350 iterations
 # from its moving-average weights at iteration 3200 (runs/synth_v2/checkpoints/last.pt then,

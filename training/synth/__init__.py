@@ -14,10 +14,11 @@ Public API::
     SYNTH_VAL  (200 pairs, seeds 1_000_000..1_000_199, 256 x 832, no noise)
     split_pairs("synth-val") -> iterator of its pairs, in memory
 
-`generator=2` (GENERATOR_VERSION_2) adds realism to the same streets (layout_v2,
-textures_v2; docs/training.md "Generator version 2"); `generator=3` (GENERATOR_VERSION_3)
-renders generator 2's scenes with real-camera texture contrast and tone (textures_v3; same
-flow); 1 (GENERATOR_VERSION) is the default.
+The generator versions are registered by number in `training.synth.generators`, one
+module each: 1 (GENERATOR_VERSION, the default) `plain_street`; 2 (GENERATOR_VERSION_2)
+`detailed_street`, more realism on the same streets (docs/training.md "Generator version
+2"); 3 (GENERATOR_VERSION_3) `camera_contrast`, generator 2's scenes with real-camera
+texture contrast and tone (same flow).
 See docs/synthetic_scenes.md for the scene model and the ground-truth definition.
 """
 
@@ -41,7 +42,7 @@ from .api import (
 )
 from .camera import CAMERA_HEIGHT, CameraPose, Intrinsics
 from .domain import CaptureDomain
-from .layout import generate_scene
+from .generators import generate_scene
 from .writers import staged_output, write_benchmark, write_sequences
 
 __all__ = [

@@ -10,16 +10,18 @@ import numpy as np
 
 from semarflow_core.errors import InputError
 
+from . import generators
 from .camera import Intrinsics
 from .domain import CaptureDomain
-from .layout import generate_scene
+from .generators import generate_scene
 from .render import flow_between, render_frame, to_uint8
 from .scene import FRAME_DT, Scene
 
-GENERATOR_VERSION = "semarflow-synth-1"  # generator 1: the training cache and synth-val
-GENERATOR_VERSION_2 = "semarflow-synth-2"  # generator 2: more realism (layout_v2, textures_v2)
-GENERATOR_VERSION_3 = "semarflow-synth-3"  # generator 3: real-camera texture and tone (textures_v3)
-GENERATORS = {1: GENERATOR_VERSION, 2: GENERATOR_VERSION_2, 3: GENERATOR_VERSION_3}
+# generator number -> version name (cache directories, meta.json); training.synth.generators
+GENERATORS = {n: g.name for n, g in generators.BY_NUMBER.items()}
+GENERATOR_VERSION = GENERATORS[1]  # generator 1: synth-val and the first training cache
+GENERATOR_VERSION_2 = GENERATORS[2]  # generator 2: more realism on the same streets
+GENERATOR_VERSION_3 = GENERATORS[3]  # generator 3: real-camera texture contrast and tone
 T0_NS = 1_700_000_000_000_000_000  # stamp of frame 0 in sequences and bags
 MAX_SEQUENCE_FRAMES = 100  # 10 s: at 20 m/s the camera stays inside the generated street
 
@@ -67,8 +69,9 @@ def check_training_seeds(seeds: range | list[int]) -> None:
 
 
 def generator_name(generator: int = 1) -> str:
-    """The version name of generator 1, 2 or 3 (the cache directory and meta.json use it)."""
-    if isinstance(generator, bool) or generator not in GENERATORS:
+    """The version name of a registered generator (the cache directory and meta.json use
+    it); InputError for an unknown one."""
+    if isinstance(generator, bool) or generator not in tuple(GENERATORS):
         raise InputError(f"generator must be one of {', '.join(map(str, GENERATORS))}, "
                          f"got {generator!r}")
     return GENERATORS[generator]

@@ -1,152 +1,79 @@
-"""Random street layouts: one seed -> one Scene (road, sidewalks, buildings, vegetation,
-poles, signs, traffic lights, parked and moving vehicles, pedestrians, cyclists, sun, sky,
-ego trajectory).
+"""Generator 1's random street: one seed -> one Scene (road, sidewalks, buildings,
+vegetation, poles, signs, traffic lights, parked and moving vehicles, pedestrians, cyclists,
+sun, sky, ego trajectory); the object shapes (`car`, `truck`, ...) it places.
 
 All randomness comes from one `numpy.random.Generator(PCG64(seed))` created here; nothing
 reads the global RNG, the clock or `hash()`, so a seed always gives the same scene.
+`street_scene` draws in a fixed order (road, each side, ego, traffic, people, sky): a new
+draw goes after the existing ones, or every seed's street changes.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from semarflow_core import labels as L
-from semarflow_core.errors import InputError
 
 from . import scene as sc
-from .scene import BOX, ELLIPSOID, Motion, Prim, SceneObject
+from .scene import BOX, Motion, Prim, SceneObject
+from .shapes import (
+    FACADES,
+    SIGN_COLORS,
+    bus,
+    car,
+    cyclist,
+    draw_seed,
+    pedestrian,
+    pick_color,
+    tree,
+    truck,
+)
 
 Y_MIN, Y_MAX = -30.0, 260.0  # extent of the street along y (metres)
 
-_FACADES = [(0.72, 0.66, 0.55), (0.80, 0.78, 0.72), (0.55, 0.32, 0.25), (0.62, 0.60, 0.58),
-            (0.85, 0.80, 0.62), (0.45, 0.47, 0.50), (0.70, 0.50, 0.38), (0.90, 0.88, 0.84),
-            (0.58, 0.62, 0.66), (0.76, 0.60, 0.45)]
-_CAR_COLORS = [(0.75, 0.75, 0.78), (0.08, 0.08, 0.09), (0.92, 0.92, 0.93), (0.55, 0.05, 0.05),
-               (0.10, 0.18, 0.45), (0.35, 0.36, 0.38), (0.15, 0.32, 0.20), (0.80, 0.62, 0.15),
-               (0.45, 0.30, 0.20), (0.20, 0.45, 0.70)]
-_SIGN_COLORS = [((0.80, 0.08, 0.08), (0.95, 0.95, 0.95)), ((0.10, 0.25, 0.70), (0.95, 0.95, 0.95)),
-                ((0.95, 0.80, 0.10), (0.10, 0.10, 0.10)), ((0.95, 0.95, 0.95), (0.80, 0.08, 0.08)),
-                ((0.10, 0.45, 0.20), (0.95, 0.95, 0.95))]
-_CLOTHES = [(0.15, 0.15, 0.18), (0.60, 0.10, 0.10), (0.20, 0.30, 0.60), (0.80, 0.80, 0.75),
-            (0.30, 0.45, 0.25), (0.70, 0.55, 0.30), (0.45, 0.20, 0.45)]
-_SKIN = [(0.85, 0.65, 0.50), (0.60, 0.42, 0.30), (0.40, 0.27, 0.18), (0.92, 0.75, 0.62)]
+
+@dataclass(frozen=True)
+class _Street:
+    """The cross-section drawn first (lanes, parking lanes, the crossing street), which every
+    later step of `street_scene` places its things along."""
+
+    lane_width: float
+    n_right: int
+    n_left: int
+    park_right: bool
+    park_left: bool
+    ground: sc.GroundLayout
+
+    def edge(self, side: int) -> float:
+        """The kerb's x on `side` (+1 right, -1 left)."""
+        return self.ground.road_right if side > 0 else self.ground.road_left
+
+    def parking(self, side: int) -> bool:
+        return self.park_right if side > 0 else self.park_left
+
+    def near_crossing(self, y: float, before: float, after: float) -> bool:
+        """Whether y lies within [cross_y0 - before, cross_y1 + after] of the crossing."""
+        g = self.ground
+        return g.has_crossing and g.cross_y0 - before < y < g.cross_y1 + after
+
+    def gaps(self, y0: float, y1: float) -> list[tuple[float, float]]:
+        """[y0, y1] minus the crossing street."""
+        g = self.ground
+        if not g.has_crossing:
+            return [(y0, y1)]
+        out = []
+        if g.cross_y0 > y0:
+            out.append((y0, min(y1, g.cross_y0)))
+        if g.cross_y1 < y1:
+            out.append((max(y0, g.cross_y1), y1))
+        return out
 
 
-def _c(rng: np.random.Generator, palette, jitter: float = 0.06) -> tuple[float, float, float]:
-    base = np.asarray(palette[int(rng.integers(len(palette)))])
-    col = np.clip(base * (1.0 + rng.uniform(-jitter, jitter, 3)), 0.0, 1.0)
-    return tuple(float(x) for x in col)
-
-
-def _seed(rng: np.random.Generator) -> int:
-    return int(rng.integers(1, 2**31 - 1))
-
-
-def car(rng: np.random.Generator) -> list[Prim]:
-    """A car in its own frame (x forward, origin on the ground at the centre)."""
-    length, width = rng.uniform(3.9, 4.9), rng.uniform(1.7, 1.95)
-    body_h, bottom = rng.uniform(0.75, 0.95), 0.15
-    cabin_h, cabin_l = rng.uniform(0.45, 0.6), length * rng.uniform(0.48, 0.6)
-    col, glass = _c(rng, _CAR_COLORS), _c(rng, [(0.10, 0.12, 0.15), (0.18, 0.22, 0.28)])
-    seed = _seed(rng)
-    body = Prim(BOX, (0.0, 0.0, bottom + body_h / 2), (length / 2, width / 2, body_h / 2),
-                sc.M_CAR_BODY, L.CAR, col, glass, tex_seed=seed, params=(bottom, 0, 0, 0),
-                casts_shadow=True)
-    cx = -length * rng.uniform(0.02, 0.1)
-    cabin = Prim(BOX, (cx, 0.0, bottom + body_h + cabin_h / 2),
-                 (cabin_l / 2, width / 2 - 0.08, cabin_h / 2), sc.M_CAR_CABIN, L.CAR, col,
-                 glass, tex_seed=seed + 1, casts_shadow=True)
-    return [body, cabin]
-
-
-def truck(rng: np.random.Generator) -> list[Prim]:
-    length, width = rng.uniform(6.5, 9.0), rng.uniform(2.3, 2.5)
-    cargo_h, cab_l = rng.uniform(2.4, 3.0), 2.0
-    col, col2 = _c(rng, _CAR_COLORS), _c(rng, _CAR_COLORS)
-    glass = (0.12, 0.14, 0.17)
-    seed = _seed(rng)
-    cargo_l = length - cab_l - 0.2
-    cargo = Prim(BOX, (-length / 2 + cargo_l / 2, 0.0, 0.6 + cargo_h / 2),
-                 (cargo_l / 2, width / 2, cargo_h / 2), sc.M_TRUCK, L.TRUCK,
-                 _c(rng, [(0.9, 0.9, 0.9), (0.7, 0.7, 0.7), (0.3, 0.4, 0.6)]), col2,
-                 tex_seed=seed, casts_shadow=True)
-    cab = Prim(BOX, (length / 2 - cab_l / 2, 0.0, 0.35 + 1.1), (cab_l / 2, width / 2, 1.1),
-               sc.M_CAR_CABIN, L.TRUCK, col, glass, tex_seed=seed + 1, casts_shadow=True)
-    chassis = Prim(BOX, (0.0, 0.0, 0.45), (length / 2, width / 2 - 0.1, 0.25), sc.M_CAR_BODY,
-                   L.TRUCK, (0.12, 0.12, 0.12), glass, tex_seed=seed + 2, params=(0.2, 0, 0, 0))
-    return [cargo, cab, chassis]
-
-
-def bus(rng: np.random.Generator) -> list[Prim]:
-    length, width, height = rng.uniform(10.0, 12.5), 2.5, rng.uniform(2.9, 3.2)
-    col = _c(rng, [(0.85, 0.75, 0.15), (0.80, 0.15, 0.10), (0.90, 0.90, 0.90), (0.2, 0.4, 0.7)])
-    body = Prim(BOX, (0.0, 0.0, 0.3 + height / 2), (length / 2, width / 2, height / 2),
-                sc.M_BUS, L.BUS, col, (0.10, 0.12, 0.15), tex_seed=_seed(rng),
-                params=(0.3, 0, 0, 0), casts_shadow=True)
-    return [body]
-
-
-def pedestrian(rng: np.random.Generator) -> list[Prim]:
-    h = rng.uniform(1.55, 1.9)
-    top, legs = _c(rng, _CLOTHES), _c(rng, _CLOTHES)
-    body_h = h - 0.25
-    body = Prim(ELLIPSOID, (0.0, 0.0, body_h / 2), (0.22, 0.28, body_h / 2), sc.M_CLOTH,
-                L.PERSON, top, legs, tex_seed=_seed(rng))
-    head = Prim(ELLIPSOID, (0.0, 0.0, h - 0.12), (0.11, 0.1, 0.13), sc.M_SKIN, L.PERSON,
-                _c(rng, _SKIN), tex_seed=_seed(rng))
-    return [body, head]
-
-
-def cyclist(rng: np.random.Generator) -> list[Prim]:
-    bike = Prim(BOX, (0.0, 0.0, 0.5), (0.85, 0.04, 0.45), sc.M_BIKE, L.BICYCLE,
-                _c(rng, _CAR_COLORS), tex_seed=_seed(rng))
-    rider = Prim(ELLIPSOID, (-0.1, 0.0, 1.25), (0.3, 0.22, 0.45), sc.M_CLOTH, L.RIDER,
-                 _c(rng, _CLOTHES), _c(rng, _CLOTHES), tex_seed=_seed(rng))
-    head = Prim(ELLIPSOID, (0.05, 0.0, 1.82), (0.12, 0.11, 0.14), sc.M_SKIN, L.RIDER,
-                _c(rng, _SKIN), tex_seed=_seed(rng))
-    return [bike, rider, head]
-
-
-def tree(rng: np.random.Generator, x: float, y: float) -> list[Prim]:
-    trunk_h = rng.uniform(2.0, 3.5)
-    r = rng.uniform(1.4, 2.8)
-    green = _c(rng, [(0.20, 0.40, 0.12), (0.28, 0.45, 0.15), (0.18, 0.32, 0.10)], 0.15)
-    dark = tuple(c * 0.35 for c in green)
-    tw = rng.uniform(0.12, 0.22)
-    return [Prim(BOX, (x, y, trunk_h / 2 + 0.5), (tw, tw, trunk_h / 2 + 0.5), sc.M_TRUNK,
-                 L.VEGETATION, _c(rng, [(0.35, 0.25, 0.16), (0.28, 0.24, 0.2)]),
-                 tex_seed=_seed(rng)),
-            Prim(ELLIPSOID, (x, y, trunk_h + r * 0.8), (r, r * rng.uniform(0.85, 1.15),
-                                                           r * rng.uniform(0.8, 1.2)),
-                 sc.M_FOLIAGE, L.VEGETATION, green, dark, tex_seed=_seed(rng),
-                 casts_shadow=True)]
-
-
-def generate_scene(seed: int, generator: int = 1) -> sc.Scene:
-    """The street scene of `seed` (a non-negative integer; deterministic) as `generator`
-    1, 2 or 3 builds it (2 = the street of 1 with `layout_v2.enrich`'s additions; 3 = the
-    scene of 2 with textures_v3's appearance: same geometry and motion)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"scene seed must be a non-negative integer, got {seed!r}")
-    if generator not in (1, 2, 3) or isinstance(generator, bool):
-        raise InputError(f"generator must be 1, 2 or 3, got {generator!r}")
-    if generator == 3:
-        from .textures_v3 import draw_tone
-
-        contrast, gamma = draw_tone(int(seed))
-        return dataclasses.replace(generate_scene(seed, 2), version=3,
-                                   tone_contrast=contrast, tone_gamma=gamma)
-    if generator == 2:
-        from .layout_v2 import enrich
-
-        return enrich(generate_scene(seed, 1), int(seed))
-    rng = np.random.Generator(np.random.PCG64(int(seed)))
-    static: list[Prim] = []
-    objects: list[SceneObject] = []
-
+def _street(rng: np.random.Generator) -> _Street:
+    """Lanes, parking lanes, markings and the crossing street (the first draws of a seed)."""
     lw = rng.uniform(3.0, 3.6)
     n_right = int(rng.integers(1, 3))
     n_left = int(rng.choice([0, 1, 1, 2]))
@@ -169,149 +96,197 @@ def generate_scene(seed: int, generator: int = 1) -> sc.Scene:
     ground = sc.GroundLayout(
         road_left=road_left, road_right=road_right, lane_lines=tuple(lines),
         dashed=tuple(dashed), has_crossing=has_cross, cross_y0=cross_y0, cross_y1=cross_y1,
-        asphalt=_c(rng, [(0.30, 0.30, 0.31), (0.38, 0.37, 0.36), (0.25, 0.25, 0.27)], 0.05),
-        terrain=_c(rng, [(0.30, 0.38, 0.18), (0.36, 0.36, 0.22), (0.26, 0.34, 0.16)], 0.1),
-        tex_seed=_seed(rng), zebra=has_cross and rng.random() < 0.7)
+        asphalt=pick_color(rng, [(0.30, 0.30, 0.31), (0.38, 0.37, 0.36), (0.25, 0.25, 0.27)], 0.05),
+        terrain=pick_color(rng, [(0.30, 0.38, 0.18), (0.36, 0.36, 0.22), (0.26, 0.34, 0.16)], 0.1),
+        tex_seed=draw_seed(rng), zebra=has_cross and rng.random() < 0.7)
+    return _Street(lw, n_right, n_left, park_r, park_l, ground)
 
-    def gaps(y0: float, y1: float) -> list[tuple[float, float]]:
-        """[y0, y1] minus the crossing street."""
-        if not has_cross:
-            return [(y0, y1)]
-        out = []
-        if cross_y0 > y0:
-            out.append((y0, min(y1, cross_y0)))
-        if cross_y1 < y1:
-            out.append((max(y0, cross_y1), y1))
-        return out
 
-    kerb_col = _c(rng, [(0.62, 0.62, 0.6), (0.7, 0.68, 0.64)])
-    pave_col = _c(rng, [(0.55, 0.52, 0.5), (0.62, 0.58, 0.52), (0.5, 0.5, 0.52),
-                        (0.58, 0.45, 0.40)])
-    for side in (1, -1):
-        edge = road_right if side > 0 else road_left
-        sw = rng.uniform(1.8, 4.5)
-        swh = rng.uniform(0.1, 0.18)
-        verge = rng.uniform(1.0, 4.0) if rng.random() < 0.45 else 0.0
-        tile = rng.uniform(0.3, 0.8)
-        for ya, yb in gaps(Y_MIN, Y_MAX):
-            static.append(Prim(BOX, (edge + side * sw / 2, (ya + yb) / 2, swh / 2),
-                               (sw / 2, (yb - ya) / 2, swh / 2), sc.M_SIDEWALK, L.SIDEWALK,
-                               pave_col, kerb_col, tex_seed=_seed(rng), params=(tile, 0, 0, 0)))
-        inner = edge + side * sw  # outer edge of the sidewalk
-        # street lights and sign poles on the sidewalk near the kerb
-        y = rng.uniform(-10.0, 15.0)
+def _sidewalk(rng: np.random.Generator, st: _Street, side: int, pave_col, kerb_col
+              ) -> tuple[list[Prim], float, float]:
+    """The raised sidewalk slab of one side; returns it, its outer x and the verge width
+    behind it (0 = none)."""
+    edge = st.edge(side)
+    sw = rng.uniform(1.8, 4.5)
+    swh = rng.uniform(0.1, 0.18)
+    verge = rng.uniform(1.0, 4.0) if rng.random() < 0.45 else 0.0
+    tile = rng.uniform(0.3, 0.8)
+    prims = [Prim(BOX, (edge + side * sw / 2, (ya + yb) / 2, swh / 2),
+                  (sw / 2, (yb - ya) / 2, swh / 2), sc.M_SIDEWALK, L.SIDEWALK,
+                  pave_col, kerb_col, tex_seed=draw_seed(rng), params=(tile, 0, 0, 0))
+             for ya, yb in st.gaps(Y_MIN, Y_MAX)]
+    return prims, edge + side * sw, verge
+
+
+def _poles(rng: np.random.Generator, st: _Street, side: int) -> list[Prim]:
+    """Street lights and sign poles on the sidewalk near the kerb."""
+    edge, out = st.edge(side), []
+    y = rng.uniform(-10.0, 15.0)
+    while y < 200.0:
+        if not st.near_crossing(y, 1, 1):
+            px = edge + side * rng.uniform(0.4, 0.8)
+            ph = rng.uniform(5.0, 8.0)
+            pr = rng.uniform(0.07, 0.12)
+            pole_col = pick_color(rng, [(0.45, 0.47, 0.5), (0.3, 0.32, 0.3), (0.6, 0.6, 0.6)])
+            if rng.random() < 0.55:
+                out.append(Prim(BOX, (px, y, ph / 2), (pr, pr, ph / 2), sc.M_POLE,
+                                L.POLE, pole_col, tex_seed=draw_seed(rng)))
+                out.append(Prim(BOX, (px - side * 0.7, y, ph - 0.1), (0.75, 0.05, 0.05),
+                                sc.M_POLE, L.POLE, pole_col, tex_seed=draw_seed(rng)))
+            else:
+                sh = rng.uniform(2.2, 3.0)
+                out.append(Prim(BOX, (px, y, sh / 2), (0.05, 0.05, sh / 2), sc.M_POLE,
+                                L.POLE, pole_col, tex_seed=draw_seed(rng)))
+                a, b = SIGN_COLORS[int(rng.integers(len(SIGN_COLORS)))]
+                r = rng.uniform(0.3, 0.45)
+                out.append(Prim(BOX, (px, y - 0.07, sh + r * 0.9), (0.02, r, r),
+                                sc.M_SIGN, L.TRAFFIC_SIGN, a, b, yaw=-math.pi / 2,
+                                tex_seed=draw_seed(rng)))
+        y += rng.uniform(12.0, 35.0)
+    return out
+
+
+def _roadside_trees(rng: np.random.Generator, st: _Street, side: int, inner: float,
+                    verge: float) -> list[Prim]:
+    """Trees on the terrain verge, or (without a verge) sometimes on the sidewalk."""
+    out: list[Prim] = []
+    if verge > 0:
+        y = rng.uniform(-20.0, 0.0)
         while y < 200.0:
-            if not (has_cross and cross_y0 - 1 < y < cross_y1 + 1):
-                px = edge + side * rng.uniform(0.4, 0.8)
-                ph = rng.uniform(5.0, 8.0)
-                pr = rng.uniform(0.07, 0.12)
-                pole_col = _c(rng, [(0.45, 0.47, 0.5), (0.3, 0.32, 0.3), (0.6, 0.6, 0.6)])
-                if rng.random() < 0.55:
-                    static.append(Prim(BOX, (px, y, ph / 2), (pr, pr, ph / 2), sc.M_POLE,
-                                       L.POLE, pole_col, tex_seed=_seed(rng)))
-                    static.append(Prim(BOX, (px - side * 0.7, y, ph - 0.1), (0.75, 0.05, 0.05),
-                                       sc.M_POLE, L.POLE, pole_col, tex_seed=_seed(rng)))
-                else:
-                    sh = rng.uniform(2.2, 3.0)
-                    static.append(Prim(BOX, (px, y, sh / 2), (0.05, 0.05, sh / 2), sc.M_POLE,
-                                       L.POLE, pole_col, tex_seed=_seed(rng)))
-                    a, b = _SIGN_COLORS[int(rng.integers(len(_SIGN_COLORS)))]
-                    r = rng.uniform(0.3, 0.45)
-                    static.append(Prim(BOX, (px, y - 0.07, sh + r * 0.9), (0.02, r, r),
-                                       sc.M_SIGN, L.TRAFFIC_SIGN, a, b, yaw=-math.pi / 2,
-                                       tex_seed=_seed(rng)))
-            y += rng.uniform(12.0, 35.0)
-        # verge: terrain with trees / hedges
-        if verge > 0:
-            y = rng.uniform(-20.0, 0.0)
-            while y < 200.0:
-                if not (has_cross and cross_y0 - 2 < y < cross_y1 + 2):
-                    static.extend(tree(rng, inner + side * verge / 2, y))
-                y += rng.uniform(7.0, 16.0)
-        # trees on the sidewalk
-        elif rng.random() < 0.4:
-            y = rng.uniform(-20.0, 0.0)
-            while y < 200.0:
-                if not (has_cross and cross_y0 - 2 < y < cross_y1 + 2):
-                    static.extend(tree(rng, inner - side * 0.8, y))
-                y += rng.uniform(9.0, 20.0)
-        # wall / fence / hedge along the property line
-        barrier = rng.choice(["none", "wall", "fence", "hedge"], p=[0.4, 0.2, 0.2, 0.2])
-        bx = inner + side * (verge + 0.15)
-        if barrier != "none":
-            bh = {"wall": rng.uniform(0.8, 2.5), "fence": rng.uniform(1.0, 1.8),
-                  "hedge": rng.uniform(0.8, 1.6)}[barrier]
-            ya = rng.uniform(-20.0, 20.0)
-            yb = ya + rng.uniform(20.0, 120.0)
-            for a_, b_ in gaps(ya, yb):
-                if barrier == "wall":
-                    p = Prim(BOX, (bx, (a_ + b_) / 2, bh / 2), (0.12, (b_ - a_) / 2, bh / 2),
-                             sc.M_WALL, L.WALL, _c(rng, _FACADES, 0.1), tex_seed=_seed(rng),
-                             params=(rng.uniform(1.5, 4.0), 0, 0, 0), casts_shadow=True)
-                elif barrier == "fence":
-                    p = Prim(BOX, (bx, (a_ + b_) / 2, bh / 2), (0.03, (b_ - a_) / 2, bh / 2),
-                             sc.M_FENCE, L.FENCE, _c(rng, [(0.5, 0.4, 0.3), (0.35, 0.38, 0.4)]),
-                             (0.12, 0.12, 0.1), tex_seed=_seed(rng),
-                             params=(rng.uniform(0.1, 0.25), 0, 0, 0))
-                else:
-                    green = _c(rng, [(0.2, 0.38, 0.12), (0.24, 0.34, 0.14)], 0.1)
-                    p = Prim(BOX, (bx + side * 0.4, (a_ + b_) / 2, bh / 2),
-                             (0.45, (b_ - a_) / 2, bh / 2), sc.M_FOLIAGE, L.VEGETATION, green,
-                             tuple(c * 0.35 for c in green), tex_seed=_seed(rng))
-                static.append(p)
-        # buildings (or a park with trees) behind
-        park = rng.random() < 0.15
-        bline = inner + side * (verge + rng.uniform(0.3, 3.0))
-        y = Y_MIN
-        while y < Y_MAX:
-            width = rng.uniform(8.0, 30.0)
-            ya, yb = y, min(y + width, Y_MAX)
-            y = yb + (rng.uniform(1.0, 8.0) if rng.random() < 0.3 else 0.0)
-            for a_, b_ in gaps(ya, yb):
-                if b_ - a_ < 2.0:
-                    continue
-                if park:
-                    for ty in np.arange(a_ + 3.0, b_, 9.0):
-                        static.extend(tree(rng, bline + side * rng.uniform(2.0, 8.0), float(ty)))
-                    continue
-                depth = rng.uniform(8.0, 16.0)
-                height = rng.uniform(5.0, 26.0)
-                setback = rng.uniform(0.0, 2.5) if rng.random() < 0.4 else 0.0
-                x_in = bline + side * setback
-                static.append(Prim(
-                    BOX, (x_in + side * depth / 2, (a_ + b_) / 2, height / 2),
-                    (depth / 2, (b_ - a_) / 2, height / 2), sc.M_BUILDING, L.BUILDING,
-                    _c(rng, _FACADES, 0.1),
-                    _c(rng, [(0.12, 0.15, 0.2), (0.2, 0.24, 0.3), (0.08, 0.1, 0.12)]),
-                    tex_seed=_seed(rng),
-                    params=(rng.uniform(2.2, 4.0), rng.uniform(2.8, 3.5), rng.uniform(0.35, 0.6),
-                            float(rng.random() < 0.3)), casts_shadow=True))
-        # parked cars in the parking lane
-        if (park_r if side > 0 else park_l):
-            px = edge - side * 1.1
-            y = rng.uniform(-15.0, 5.0)
-            while y < 120.0:
-                free = not (has_cross and cross_y0 - 6 < y < cross_y1 + 3)
-                if free and rng.random() < 0.8:
-                    prims = car(rng) if rng.random() < 0.93 else truck(rng)
-                    yaw = math.pi / 2 if rng.random() < 0.85 else -math.pi / 2
-                    objects.append(SceneObject("parked", prims, Motion(
-                        px + rng.uniform(-0.15, 0.15), y, yaw + rng.uniform(-0.05, 0.05))))
-                y += rng.uniform(5.2, 9.0)
-        # traffic lights at the crossing
-        if has_cross:
-            for ty, face_yaw in ((cross_y0 - 1.0, -math.pi / 2), (cross_y1 + 1.0, math.pi / 2)):
-                tx_ = edge + side * 0.6
-                th = rng.uniform(2.6, 3.4)
-                static.append(Prim(BOX, (tx_, ty, th / 2), (0.07, 0.07, th / 2), sc.M_POLE,
-                                   L.POLE, (0.25, 0.27, 0.25), tex_seed=_seed(rng)))
-                static.append(Prim(BOX, (tx_, ty + 0.16 * math.sin(face_yaw), th + 0.45),
-                                   (0.09, 0.16, 0.45), sc.M_TLIGHT, L.TRAFFIC_LIGHT,
-                                   (0.1, 0.1, 0.1), yaw=face_yaw, tex_seed=_seed(rng),
-                                   params=(float(rng.integers(3)), 0, 0, 0)))
+            if not st.near_crossing(y, 2, 2):
+                out.extend(tree(rng, inner + side * verge / 2, y))
+            y += rng.uniform(7.0, 16.0)
+    elif rng.random() < 0.4:
+        y = rng.uniform(-20.0, 0.0)
+        while y < 200.0:
+            if not st.near_crossing(y, 2, 2):
+                out.extend(tree(rng, inner - side * 0.8, y))
+            y += rng.uniform(9.0, 20.0)
+    return out
 
-    # ego trajectory
-    ego_lane = int(rng.integers(n_right))
+
+def _barrier(rng: np.random.Generator, st: _Street, side: int, bx: float) -> list[Prim]:
+    """A wall, fence or hedge (or nothing) along the property line at x = bx."""
+    barrier = rng.choice(["none", "wall", "fence", "hedge"], p=[0.4, 0.2, 0.2, 0.2])
+    if barrier == "none":
+        return []
+    bh = {"wall": rng.uniform(0.8, 2.5), "fence": rng.uniform(1.0, 1.8),
+          "hedge": rng.uniform(0.8, 1.6)}[barrier]
+    ya = rng.uniform(-20.0, 20.0)
+    yb = ya + rng.uniform(20.0, 120.0)
+    out = []
+    for a_, b_ in st.gaps(ya, yb):
+        if barrier == "wall":
+            p = Prim(BOX, (bx, (a_ + b_) / 2, bh / 2), (0.12, (b_ - a_) / 2, bh / 2),
+                     sc.M_WALL, L.WALL, pick_color(rng, FACADES, 0.1), tex_seed=draw_seed(rng),
+                     params=(rng.uniform(1.5, 4.0), 0, 0, 0), casts_shadow=True)
+        elif barrier == "fence":
+            p = Prim(BOX, (bx, (a_ + b_) / 2, bh / 2), (0.03, (b_ - a_) / 2, bh / 2),
+                     sc.M_FENCE, L.FENCE, pick_color(rng, [(0.5, 0.4, 0.3), (0.35, 0.38, 0.4)]),
+                     (0.12, 0.12, 0.1), tex_seed=draw_seed(rng),
+                     params=(rng.uniform(0.1, 0.25), 0, 0, 0))
+        else:
+            green = pick_color(rng, [(0.2, 0.38, 0.12), (0.24, 0.34, 0.14)], 0.1)
+            p = Prim(BOX, (bx + side * 0.4, (a_ + b_) / 2, bh / 2),
+                     (0.45, (b_ - a_) / 2, bh / 2), sc.M_FOLIAGE, L.VEGETATION, green,
+                     tuple(c * 0.35 for c in green), tex_seed=draw_seed(rng))
+        out.append(p)
+    return out
+
+
+def _building(rng: np.random.Generator, side: int, bline: float, a_: float, b_: float
+              ) -> Prim:
+    """One building between y = a_ and b_ behind the building line."""
+    depth = rng.uniform(8.0, 16.0)
+    height = rng.uniform(5.0, 26.0)
+    setback = rng.uniform(0.0, 2.5) if rng.random() < 0.4 else 0.0
+    x_in = bline + side * setback
+    return Prim(
+        BOX, (x_in + side * depth / 2, (a_ + b_) / 2, height / 2),
+        (depth / 2, (b_ - a_) / 2, height / 2), sc.M_BUILDING, L.BUILDING,
+        pick_color(rng, FACADES, 0.1),
+        pick_color(rng, [(0.12, 0.15, 0.2), (0.2, 0.24, 0.3), (0.08, 0.1, 0.12)]),
+        tex_seed=draw_seed(rng),
+        params=(rng.uniform(2.2, 4.0), rng.uniform(2.8, 3.5), rng.uniform(0.35, 0.6),
+                float(rng.random() < 0.3)), casts_shadow=True)
+
+
+def _buildings(rng: np.random.Generator, st: _Street, side: int, inner: float,
+               verge: float) -> list[Prim]:
+    """The row of buildings behind the sidewalk (or, in 15 % of sides, a park of trees)."""
+    park = rng.random() < 0.15
+    bline = inner + side * (verge + rng.uniform(0.3, 3.0))
+    out: list[Prim] = []
+    y = Y_MIN
+    while y < Y_MAX:
+        width = rng.uniform(8.0, 30.0)
+        ya, yb = y, min(y + width, Y_MAX)
+        y = yb + (rng.uniform(1.0, 8.0) if rng.random() < 0.3 else 0.0)
+        for a_, b_ in st.gaps(ya, yb):
+            if b_ - a_ < 2.0:
+                continue
+            if park:
+                for ty in np.arange(a_ + 3.0, b_, 9.0):
+                    out.extend(tree(rng, bline + side * rng.uniform(2.0, 8.0), float(ty)))
+                continue
+            out.append(_building(rng, side, bline, a_, b_))
+    return out
+
+
+def _parked(rng: np.random.Generator, st: _Street, side: int) -> list[SceneObject]:
+    """Parked cars (and a few trucks) in the parking lane of `side`, if it has one."""
+    if not st.parking(side):
+        return []
+    px = st.edge(side) - side * 1.1
+    out = []
+    y = rng.uniform(-15.0, 5.0)
+    while y < 120.0:
+        free = not st.near_crossing(y, 6, 3)
+        if free and rng.random() < 0.8:
+            prims = car(rng) if rng.random() < 0.93 else truck(rng)
+            yaw = math.pi / 2 if rng.random() < 0.85 else -math.pi / 2
+            out.append(SceneObject("parked", prims, Motion(
+                px + rng.uniform(-0.15, 0.15), y, yaw + rng.uniform(-0.05, 0.05))))
+        y += rng.uniform(5.2, 9.0)
+    return out
+
+
+def _traffic_lights(rng: np.random.Generator, st: _Street, side: int) -> list[Prim]:
+    """A traffic light on each corner of the crossing on `side` (none without a crossing)."""
+    g = st.ground
+    if not g.has_crossing:
+        return []
+    out = []
+    for ty, face_yaw in ((g.cross_y0 - 1.0, -math.pi / 2), (g.cross_y1 + 1.0, math.pi / 2)):
+        tx_ = st.edge(side) + side * 0.6
+        th = rng.uniform(2.6, 3.4)
+        out.append(Prim(BOX, (tx_, ty, th / 2), (0.07, 0.07, th / 2), sc.M_POLE,
+                        L.POLE, (0.25, 0.27, 0.25), tex_seed=draw_seed(rng)))
+        out.append(Prim(BOX, (tx_, ty + 0.16 * math.sin(face_yaw), th + 0.45),
+                        (0.09, 0.16, 0.45), sc.M_TLIGHT, L.TRAFFIC_LIGHT,
+                        (0.1, 0.1, 0.1), yaw=face_yaw, tex_seed=draw_seed(rng),
+                        params=(float(rng.integers(3)), 0, 0, 0)))
+    return out
+
+
+def _roadside(rng: np.random.Generator, st: _Street, side: int, pave_col, kerb_col
+              ) -> tuple[list[Prim], list[SceneObject]]:
+    """Everything beside the road on `side`: sidewalk, poles, trees, barrier, buildings,
+    parked cars and traffic lights (static prims, parked objects), in this draw order."""
+    static, inner, verge = _sidewalk(rng, st, side, pave_col, kerb_col)
+    static += _poles(rng, st, side)
+    static += _roadside_trees(rng, st, side, inner, verge)
+    static += _barrier(rng, st, side, inner + side * (verge + 0.15))
+    static += _buildings(rng, st, side, inner, verge)
+    parked = _parked(rng, st, side)
+    static += _traffic_lights(rng, st, side)
+    return static, parked
+
+
+def _ego(rng: np.random.Generator, st: _Street) -> tuple[sc.EgoMotion, int]:
+    """The camera's lane and trajectory (6 % of scenes stand still)."""
+    lw = st.lane_width
+    ego_lane = int(rng.integers(st.n_right))
     ego_x = (ego_lane + 0.5) * lw + rng.uniform(-0.3, 0.3)
     speed = 0.0 if rng.random() < 0.06 else float(rng.uniform(0.0, 20.0))
     ego = sc.EgoMotion(x0=ego_x, y0=0.0, yaw0=float(rng.normal(0.0, 0.02)), speed=speed,
@@ -320,76 +295,118 @@ def generate_scene(seed: int, generator: int = 1) -> sc.Scene:
                        pitch_amp=float(rng.uniform(0.0, 0.006)),
                        pitch_freq=float(rng.uniform(0.5, 2.0)),
                        pitch_phase=float(rng.uniform(0, 2 * math.pi)))
+    return ego, ego_lane
 
-    def vehicle() -> tuple[list[Prim], float]:
-        r = rng.random()
-        if r < 0.1:
-            return truck(rng), 8.0
-        if r < 0.17:
-            return bus(rng), 11.0
-        return car(rng), 4.5
 
-    # same-direction traffic in the right lanes
-    for lane in range(n_right):
+def _vehicle(rng: np.random.Generator) -> tuple[list[Prim], float]:
+    """A moving vehicle's shape and the gap (m) it keeps: mostly cars, some trucks, buses."""
+    r = rng.random()
+    if r < 0.1:
+        return truck(rng), 8.0
+    if r < 0.17:
+        return bus(rng), 11.0
+    return car(rng), 4.5
+
+
+def _lane_traffic(rng: np.random.Generator, st: _Street, ego_lane: int, speed: float
+                  ) -> list[SceneObject]:
+    """Same-direction traffic in the right lanes, then oncoming traffic in the left ones."""
+    lw, out = st.lane_width, []
+    for lane in range(st.n_right):
         y = rng.uniform(8.0, 25.0) if lane == ego_lane else rng.uniform(-12.0, 20.0)
         while y < 150.0:
-            prims, length = vehicle()
+            prims, length = _vehicle(rng)
             # never slower than us in our own lane, so sequences never run into it
             v = speed + rng.uniform(0.0, 5.0) if lane == ego_lane else \
                 float(rng.uniform(0.0, 22.0))
-            objects.append(SceneObject("vehicle", prims, Motion(
+            out.append(SceneObject("vehicle", prims, Motion(
                 (lane + 0.5) * lw + rng.uniform(-0.3, 0.3), y,
                 math.pi / 2 + rng.uniform(-0.02, 0.02), v)))
             y += length + rng.uniform(6.0, 40.0)
-    # oncoming traffic
-    for lane in range(n_left):
+    for lane in range(st.n_left):
         y = rng.uniform(5.0, 30.0)
         while y < 200.0:
-            prims, length = vehicle()
-            objects.append(SceneObject("vehicle", prims, Motion(
+            prims, length = _vehicle(rng)
+            out.append(SceneObject("vehicle", prims, Motion(
                 -(lane + 0.5) * lw + rng.uniform(-0.3, 0.3), y,
                 -math.pi / 2 + rng.uniform(-0.02, 0.02), float(rng.uniform(4.0, 18.0)))))
             y += length + rng.uniform(8.0, 50.0)
-    # crossing and turning traffic at the intersection
-    if has_cross:
-        cy = (cross_y0 + cross_y1) / 2
-        for _ in range(int(rng.integers(1, 4))):
-            d = 1.0 if rng.random() < 0.5 else -1.0
-            prims, _len = vehicle()
-            lane_off = -d * rng.uniform(1.2, 2.5)
-            objects.append(SceneObject("vehicle", prims, Motion(
-                float(-d * rng.uniform(5.0, 25.0)), cy + lane_off,
-                0.0 if d > 0 else math.pi, float(rng.uniform(4.0, 12.0)))))
-        if rng.random() < 0.7:  # a car turning from the crossing into our street (oncoming)
-            v = float(rng.uniform(3.0, 7.0))
-            objects.append(SceneObject("vehicle", car(rng), Motion(
-                float(rng.uniform(4.0, 10.0)), cross_y0 + 2.0, math.pi + rng.uniform(-0.3, 0.3),
-                v, -v / rng.uniform(6.0, 12.0))))
-    # pedestrians on the sidewalks (and on the zebra crossing)
+    return out
+
+
+def _crossing_traffic(rng: np.random.Generator, st: _Street) -> list[SceneObject]:
+    """Crossing traffic at the intersection and a car turning into our street (oncoming)."""
+    g = st.ground
+    if not g.has_crossing:
+        return []
+    out = []
+    cy = (g.cross_y0 + g.cross_y1) / 2
+    for _ in range(int(rng.integers(1, 4))):
+        d = 1.0 if rng.random() < 0.5 else -1.0
+        prims, _len = _vehicle(rng)
+        lane_off = -d * rng.uniform(1.2, 2.5)
+        out.append(SceneObject("vehicle", prims, Motion(
+            float(-d * rng.uniform(5.0, 25.0)), cy + lane_off,
+            0.0 if d > 0 else math.pi, float(rng.uniform(4.0, 12.0)))))
+    if rng.random() < 0.7:
+        v = float(rng.uniform(3.0, 7.0))
+        out.append(SceneObject("vehicle", car(rng), Motion(
+            float(rng.uniform(4.0, 10.0)), g.cross_y0 + 2.0, math.pi + rng.uniform(-0.3, 0.3),
+            v, -v / rng.uniform(6.0, 12.0))))
+    return out
+
+
+def _people(rng: np.random.Generator, st: _Street) -> list[SceneObject]:
+    """Pedestrians on the sidewalks and the zebra crossing, cyclists in the right lane."""
+    g, out = st.ground, []
     for _ in range(int(rng.integers(0, 9))):
         side = 1 if rng.random() < 0.5 else -1
-        edge = road_right if side > 0 else road_left
-        x = edge + side * rng.uniform(0.8, 1.8)
+        x = st.edge(side) + side * rng.uniform(0.8, 1.8)
         heading = math.pi / 2 if rng.random() < 0.5 else -math.pi / 2
-        objects.append(SceneObject("person", pedestrian(rng), Motion(
+        out.append(SceneObject("person", pedestrian(rng), Motion(
             x, float(rng.uniform(4.0, 60.0)), heading + rng.uniform(-0.1, 0.1),
             float(rng.uniform(0.0, 1.8)) if rng.random() < 0.8 else 0.0)))
-    if ground.zebra and rng.random() < 0.7:
-        objects.append(SceneObject("person", pedestrian(rng), Motion(
-            float(rng.uniform(road_left, road_right)), cross_y0 - 2.5,
+    if g.zebra and rng.random() < 0.7:
+        out.append(SceneObject("person", pedestrian(rng), Motion(
+            float(rng.uniform(g.road_left, g.road_right)), g.cross_y0 - 2.5,
             0.0 if rng.random() < 0.5 else math.pi, float(rng.uniform(0.8, 1.6)))))
     for _ in range(int(rng.choice([0, 0, 1, 2]))):
-        objects.append(SceneObject("cyclist", cyclist(rng), Motion(
-            road_right - (2.6 if park_r else 0.6), float(rng.uniform(5.0, 60.0)),
+        out.append(SceneObject("cyclist", cyclist(rng), Motion(
+            g.road_right - (2.6 if st.park_right else 0.6), float(rng.uniform(5.0, 60.0)),
             math.pi / 2, float(rng.uniform(3.0, 7.0)))))
+    return out
 
+
+def _sky(rng: np.random.Generator) -> dict:
+    """Sun (elevation 20-65 degrees), ambient level and sky: the Scene's light fields."""
     elev = math.radians(rng.uniform(20.0, 65.0))
     azim = rng.uniform(0.0, 2.0 * math.pi)
     sun = (math.cos(elev) * math.cos(azim), math.cos(elev) * math.sin(azim), math.sin(elev))
-    sky_top = _c(rng, [(0.30, 0.50, 0.85), (0.45, 0.60, 0.80), (0.60, 0.65, 0.72)], 0.05)
-    sc_ = sc.Scene(
-        objects=[SceneObject("static", static), *objects], ground=ground, ego=ego, sun=sun,
-        ambient=float(rng.uniform(0.3, 0.6)), sky_seed=_seed(rng), sky_top=sky_top,
-        sky_horizon=_c(rng, [(0.80, 0.84, 0.90), (0.85, 0.85, 0.85)], 0.04),
-        cloudiness=float(rng.uniform(0.0, 1.0)), seed=seed)
-    return sc_
+    sky_top = pick_color(rng, [(0.30, 0.50, 0.85), (0.45, 0.60, 0.80), (0.60, 0.65, 0.72)], 0.05)
+    return {"sun": sun, "ambient": float(rng.uniform(0.3, 0.6)), "sky_seed": draw_seed(rng),
+            "sky_top": sky_top,
+            "sky_horizon": pick_color(rng, [(0.80, 0.84, 0.90), (0.85, 0.85, 0.85)], 0.04),
+            "cloudiness": float(rng.uniform(0.0, 1.0))}
+
+
+def street_scene(seed: int) -> sc.Scene:
+    """Generator 1's street of `seed` (a non-negative integer; deterministic): the road,
+    then each side (right, left), the ego camera, traffic, people and the sky, drawn in
+    this order from one `Generator(PCG64(seed))` (the order is what keeps a seed's scene)."""
+    rng = np.random.Generator(np.random.PCG64(int(seed)))
+    st = _street(rng)
+    kerb_col = pick_color(rng, [(0.62, 0.62, 0.6), (0.7, 0.68, 0.64)])
+    pave_col = pick_color(rng, [(0.55, 0.52, 0.5), (0.62, 0.58, 0.52), (0.5, 0.5, 0.52),
+                        (0.58, 0.45, 0.40)])
+    static: list[Prim] = []
+    objects: list[SceneObject] = []
+    for side in (1, -1):
+        prims, parked = _roadside(rng, st, side, pave_col, kerb_col)
+        static += prims
+        objects += parked
+    ego, ego_lane = _ego(rng, st)
+    objects += _lane_traffic(rng, st, ego_lane, ego.speed)
+    objects += _crossing_traffic(rng, st)
+    objects += _people(rng, st)
+    return sc.Scene(objects=[SceneObject("static", static), *objects], ground=st.ground,
+                    ego=ego, seed=seed, **_sky(rng))

@@ -20,12 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import generators
 from . import scene as sc
 from . import textures as tx
-from . import textures_v2 as tx2
-from . import textures_v3 as tx3
 from .camera import CameraPose, Intrinsics
+from .generators import Generator
+from .lighting import light
 from .raycast import NEAR, Hits, cast_grid, cast_points, world_dirs
+from .tone import tone
 
 F32 = np.float32
 SKY_TRAIN_ID = 10
@@ -42,9 +44,9 @@ MAX_FLOW = 500.0  # px; larger motion (points passing the camera) has no ground 
 
 @dataclass
 class Frame:
-    """One rendered frame: RGB in [0, 1] (H x W x 3 float32; linear, after generator 3's
-    tone curve for its scenes), trainIds, the
-    pixel-centre hits, and the primitive table and camera pose it was rendered with."""
+    """One rendered frame: RGB in [0, 1] (H x W x 3 float32; linear, after the scene's
+    tone curve), trainIds, the pixel-centre hits, and the primitive table and camera pose
+    it was rendered with."""
 
     rgb: np.ndarray
     semantic: np.ndarray
@@ -55,77 +57,28 @@ class Frame:
     edge_fraction: float
 
 
-def _shadowed(table: sc.PrimTable, px: np.ndarray, py: np.ndarray, pz: np.ndarray,
-              sun: np.ndarray) -> np.ndarray:
-    """Whether points (world) see the sun blocked by a shadow-casting primitive."""
-    out = np.zeros(px.shape, bool)
-    casters = np.flatnonzero(table.shadow)
-    if len(casters) == 0 or px.size == 0 or sun[2] <= 0.05:
-        return out
-    order = np.argsort(py, kind="stable")
-    ys = py[order]
-    sx, sy, sz = (float(c) for c in sun)
-    shift = (sx / sz, sy / sz)
-    for i in casters.tolist():
-        shape, c, s, cx, cy, cz, hx, hy, hz = table.rows[i]
-        rad = abs(c) * hx + abs(s) * hy if shape == sc.BOX else max(hx, hy)
-        top = cz + hz
-        # the shadow lies between the footprint and the footprint shifted away from the sun
-        ylo = min(cy - rad, cy - rad - shift[1] * top)
-        yhi = max(cy + rad, cy + rad - shift[1] * top)
-        xlo = min(cx - rad, cx - rad - shift[0] * top)
-        xhi = max(cx + rad, cx + rad - shift[0] * top)
-        a, b = np.searchsorted(ys, np.array([ylo, yhi], ys.dtype))
-        if a >= b:
-            continue
-        cand = order[a:b]
-        cand = cand[(px[cand] >= xlo) & (px[cand] <= xhi)]
-        if cand.size == 0:
-            continue
-        ox, oy, oz = px[cand] - cx, py[cand] - cy, pz[cand] - cz
-        lx, ly = c * ox + s * oy, -s * ox + c * oy
-        dlx, dly, dlz = c * sx + s * sy, -s * sx + c * sy, sz
-        if shape == sc.ELLIPSOID:
-            ax, ay, az = dlx / hx, dly / hy, dlz / hz
-            qx, qy, qz = lx / hx, ly / hy, oz / hz
-            qa = ax * ax + ay * ay + az * az
-            qb = ax * qx + ay * qy + az * qz
-            qc = qx * qx + qy * qy + qz * qz - 1.0
-            hit = (qb * qb - qa * qc >= 0) & (qb < 0)
-        else:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tn = np.zeros(cand.shape, F32)
-                tf = np.full(cand.shape, np.inf, F32)
-                for o_, d_, h_ in ((lx, dlx, hx), (ly, dly, hy), (oz, dlz, hz)):
-                    if abs(d_) < 1e-12:
-                        inside = np.abs(o_) <= h_
-                        tf = np.where(inside, tf, -np.inf)
-                        continue
-                    t0, t1 = (-h_ - o_) / d_, (h_ - o_) / d_
-                    tn = np.maximum(tn, np.minimum(t0, t1))
-                    tf = np.minimum(tf, np.maximum(t0, t1))
-            hit = tn <= tf
-        out[cand[hit]] = True
-    return out
+@dataclass
+class _Surface:
+    """Where the rays of one `shade` call hit surfaces: primitive, ray distance, face code,
+    ray direction, world point, point and half extents in the primitive's frame, the
+    primitive's yaw (cos, sin) and the world normal."""
+
+    pid: np.ndarray
+    t: np.ndarray
+    face: np.ndarray
+    d: tuple[np.ndarray, np.ndarray, np.ndarray]
+    w: tuple[np.ndarray, np.ndarray, np.ndarray]
+    local: tuple[np.ndarray, np.ndarray, np.ndarray]
+    half: tuple[np.ndarray, np.ndarray, np.ndarray]
+    yaw: tuple[np.ndarray, np.ndarray]
+    n: tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
-          u: np.ndarray, v: np.ndarray, hits: Hits, foot_scale: float = 1.0
-          ) -> tuple[np.ndarray, np.ndarray]:
-    """Colours (N x 3 float32, linear [0, 1]) and trainIds (N,) of rays through (u, v)."""
-    n = u.shape[0]
-    dx, dy, dz = world_dirs(pose, k, u, v)
-    rgb = np.empty((n, 3), F32)
-    sem = np.full(n, SKY_TRAIN_ID, np.uint8)
-    sky = hits.pid < 0
-    v2 = scene.version >= 2  # generator 3 lights and shades as generator 2
-    if sky.any():
-        rgb[sky] = (tx2.sky if v2 else tx.sky)(dx[sky], dy[sky], dz[sky], scene)
-    hi = np.flatnonzero(~sky)
-    if hi.size == 0:
-        return rgb, sem
+def _surface(table: sc.PrimTable, pose: CameraPose, hits: Hits, hi: np.ndarray,
+             d: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Surface:
+    """The surface geometry at hits `hi` (rays in world directions `d`)."""
     pid, t, face = hits.pid[hi], hits.t[hi], hits.face[hi]
-    ddx, ddy, ddz = dx[hi], dy[hi], dz[hi]
+    ddx, ddy, ddz = d[0][hi], d[1][hi], d[2][hi]
     o = pose.origin().astype(F32)
     wx, wy, wz = o[0] + t * ddx, o[1] + t * ddy, o[2] + t * ddz
     c, s, ccx, ccy, ccz, hx, hy, hz = np.take(table.geo, pid, axis=1)
@@ -138,7 +91,17 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
                       lz[ell] / (hz[ell] * hz[ell]))
         gn = np.sqrt(gx * gx + gy * gy + gz * gz)
         nlx[ell], nly[ell], nlz[ell] = gx / gn, gy / gn, gz / gn
-    nwx, nwy, nwz = c * nlx - s * nly, s * nlx + c * nly, nlz
+    n = (c * nlx - s * nly, s * nlx + c * nly, nlz)
+    return _Surface(pid, t, face, (ddx, ddy, ddz), (wx, wy, wz), (lx, ly, lz), (hx, hy, hz),
+                    (c, s), n)
+
+
+def _texture_samples(sf: _Surface, pose: CameraPose, k: Intrinsics, foot_scale: float
+                     ) -> dict[str, np.ndarray]:
+    """Texture coordinates (a, b) on the hit face and their footprints (fa, fb) from ray
+    differentials, plus the local and world points the materials read (`textures.Surf`)."""
+    (ddx, ddy, ddz), (nwx, nwy, nwz), (c, s) = sf.d, sf.n, sf.yaw
+    (lx, ly, lz), (hx, hy, hz), t = sf.local, sf.half, sf.t
     # ray differentials: surface displacement per pixel step in u and v (world, then local)
     rot = pose.rotation().astype(F32)
     ndd = nwx * ddx + nwy * ddy + nwz * ddz
@@ -150,7 +113,7 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
         mx, my, mz = t * (ex - ddx * q), t * (ey - ddy * q), t * (ez - ddz * q)
         feet.append((np.abs(c * mx + s * my), np.abs(c * my - s * mx), np.abs(mz)))
     fl = [feet[0][i] + feet[1][i] for i in range(3)]  # footprint extent per local axis
-    axis = _FACE_AXIS[face]
+    axis = _FACE_AXIS[sf.face]
     a = np.where(axis == 0, ly + hy, lx + hx)
     b = np.where(axis == 2, ly + hy, lz + hz)
     fa = np.where(axis == 0, fl[1], fl[0])
@@ -158,48 +121,46 @@ def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
     lim = F32(100.0)
     fa = np.clip(fa, tx.MIN_FOOT, lim) * F32(foot_scale)
     fb = np.clip(fb, tx.MIN_FOOT, lim) * F32(foot_scale)
+    return {"a": a, "b": b, "fa": fa, "fb": fb, "lx": lx, "ly": ly, "lz": lz,
+            "face": sf.face, "wx": sf.w[0], "wy": sf.w[1], "hx": hx, "hy": hy, "hz": hz}
+
+
+def _albedo(gen: Generator, scene: sc.Scene, table: sc.PrimTable, pid: np.ndarray,
+            samples: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Albedos (N x 3) and trainIds of surface samples, from the generator's materials
+    (the ground material also tells road from terrain)."""
     mat = table.material[pid]
-    alb = np.empty((hi.size, 3), F32)
-    hsem = table.train_id[pid].copy()
-    samples = {"a": a, "b": b, "fa": fa, "fb": fb, "lx": lx, "ly": ly, "lz": lz, "face": face,
-               "wx": wx, "wy": wy, "hx": hx, "hy": hy, "hz": hz}
-    lib = {1: tx, 2: tx2, 3: tx3}[scene.version]
+    alb = np.empty((pid.size, 3), F32)
+    sem = table.train_id[pid].copy()
     for m in np.flatnonzero(np.bincount(mat, minlength=sc.NUM_MATERIALS)):
         sel = np.flatnonzero(mat == m)
         surf = tx.Surf(sel, pid[sel], samples, table)
         if m == sc.M_GROUND:
-            alb[sel], hsem[sel] = lib.ground(surf, scene.ground)
+            alb[sel], sem[sel] = gen.ground(surf, scene.ground)
         else:
-            alb[sel] = lib.MATERIALS[int(m)](surf)
-    sx_, sy_, sz_ = (float(c) for c in scene.sun)
-    norm = math.sqrt(sx_ * sx_ + sy_ * sy_ + sz_ * sz_)
-    sun = np.array([sx_ / norm, sy_ / norm, sz_ / norm])
-    diffuse = np.maximum(nwx * F32(sun[0]) + nwy * F32(sun[1]) + nwz * F32(sun[2]), 0.0)
-    receivers = (mat == sc.M_GROUND) | ((mat == sc.M_SIDEWALK) & (face == 4))
-    if v2:  # facades and walls receive shadows too
-        receivers |= (mat == sc.M_BUILDING) | (mat == sc.M_WALL)
-    recv = np.flatnonzero((diffuse > 0) & receivers)
-    if recv.size:
-        lift = F32(1e-3) if not v2 else F32(0.0)
-        rx_, ry_, rz_ = wx[recv], wy[recv], wz[recv] + lift
-        if v2:  # start the shadow ray just off the surface, along its normal
-            off = F32(2e-3)
-            rx_, ry_, rz_ = rx_ + off * nwx[recv], ry_ + off * nwy[recv], rz_ + off * nwz[recv]
-        shadow = _shadowed(table, rx_, ry_, rz_, sun)
-        diffuse[recv[shadow]] = 0.0
-    amb = F32(scene.ambient)
-    if not v2:
-        light = amb * (F32(0.8) + F32(0.2) * nwz) + (F32(1.0) - amb) * F32(1.2) * diffuse
-        alb *= light[:, None]
-    else:
-        sky_l, sun_l = np.asarray(scene.sky_light, F32), np.asarray(scene.sun_color, F32)
-        alb *= ((amb * (F32(0.8) + F32(0.2) * nwz))[:, None] * sky_l[None]
-                + ((F32(1.0) - amb) * F32(1.2) * diffuse)[:, None] * sun_l[None])
-        if scene.haze_dist > 0:  # aerial perspective: towards the horizon colour with depth
-            hz = (t / (t + F32(scene.haze_dist)))[:, None]
-            hor = np.asarray(scene.sky_horizon, F32)[None]
-            alb = alb + (hor - alb) * hz
-    rgb[hi] = alb
+            alb[sel] = gen.materials[int(m)](surf)
+    return alb, sem
+
+
+def shade(scene: sc.Scene, table: sc.PrimTable, pose: CameraPose, k: Intrinsics,
+          u: np.ndarray, v: np.ndarray, hits: Hits, foot_scale: float = 1.0
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Colours (N x 3 float32, linear [0, 1]) and trainIds (N,) of rays through (u, v),
+    with the sky, materials and light of the scene's generator."""
+    gen = generators.get(scene.version)
+    d = world_dirs(pose, k, u, v)
+    rgb = np.empty((u.shape[0], 3), F32)
+    sem = np.full(u.shape[0], SKY_TRAIN_ID, np.uint8)
+    sky = hits.pid < 0
+    if sky.any():
+        rgb[sky] = gen.sky(d[0][sky], d[1][sky], d[2][sky], scene)
+    hi = np.flatnonzero(~sky)
+    if hi.size == 0:
+        return rgb, sem
+    sf = _surface(table, pose, hits, hi, d)
+    alb, hsem = _albedo(gen, scene, table, sf.pid, _texture_samples(sf, pose, k, foot_scale))
+    rgb[hi] = light(gen.lighting, scene, table, alb, table.material[sf.pid], sf.face, sf.w,
+                    sf.n, sf.t)
     sem[hi] = hsem
     return rgb, sem
 
@@ -238,7 +199,7 @@ def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = T
         edge[1:] |= dv
         edge[:-1] |= dv
     rgb = np.empty((h * w, 3), F32)
-    foot = tx3.FOOT_SCALE if scene.version == 3 else 1.0  # generator 3: sharper textures
+    foot = generators.get(scene.version).foot_scale  # texture filter width (in pixels)
     # interior pixels: one ray at the pixel centre (textures are footprint-filtered)
     ni = np.flatnonzero(~edge)
     vv, uu = np.divmod(ni, w)
@@ -256,7 +217,7 @@ def render_frame(scene: sc.Scene, t: float, k: Intrinsics, supersample: bool = T
         srgb, _ = shade(scene, table, pose, k, su, sv, sh, foot_scale=0.5 * foot)
         srgb = srgb.reshape(4, ei.size, 3)
         rgb[ei] = (srgb[0] + srgb[1] + srgb[2] + srgb[3]) * F32(0.25)
-    rgb = tx3.tone(rgb.reshape(h, w, 3), scene.tone_contrast, scene.tone_gamma)
+    rgb = tone(rgb.reshape(h, w, 3), scene.tone_contrast, scene.tone_gamma)
     edge_frac = ei.size / float(h * w)
     return Frame(rgb, sem, hits, table, pose, t, edge_frac)
 

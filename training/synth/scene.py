@@ -99,7 +99,7 @@ class EgoMotion:
     pitch_freq: float = 1.0
     pitch_phase: float = 0.0
     height: float = CAMERA_HEIGHT
-    # generator 2 only (0 = none, the pose is then exactly that of generator 1): roll
+    # set by generators 2 and 3 (0 = none, the pose is then exactly that of generator 1): roll
     # oscillation (amplitude rad, Hz, phase) and vertical bounce of the camera (m, Hz, phase)
     roll_amp: float = 0.0
     roll_freq: float = 1.0
@@ -163,14 +163,16 @@ class Scene:
     sky_horizon: tuple[float, float, float] = (0.80, 0.85, 0.90)
     cloudiness: float = 0.5
     seed: int = 0
-    # generator version (1, 2 or 3): which textures, sky and light model render the scene
+    # number of the generator that built the scene (training.synth.generators): its
+    # materials, sky and light model render it
     version: int = 1
-    # generator 2 light: sun and sky-light colours (linear RGB gains) and the distance (m)
-    # at which aerial haze reaches half strength (0 = no haze)
+    # coloured light (lighting.COLOURED_LIGHT, generators 2 and 3): sun and sky-light
+    # colours (linear RGB gains) and the distance (m) at which aerial haze reaches half
+    # strength (0 = no haze)
     sun_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
     sky_light: tuple[float, float, float] = (1.0, 1.0, 1.0)
     haze_dist: float = 0.0
-    # generator 3 camera tone curve (textures_v3.tone); 1.0, 1.0 = linear, as 1 and 2
+    # camera tone curve (tone.py; generator 3 draws it per scene); 1.0, 1.0 = linear
     tone_contrast: float = 1.0
     tone_gamma: float = 1.0
 

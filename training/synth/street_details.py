@@ -1,6 +1,7 @@
-"""Generator 2 scene content: a generator-1 street, then more realism from a second RNG.
+"""What generator 2 adds to a street: a generator-1 street, then more realism from a
+second RNG.
 
-`enrich(scene, seed)` takes the street `layout.generate_scene` builds (whose random draws
+`enrich(scene, seed)` takes the street `layout.street_scene` builds (whose random draws
 are left untouched, so generator 1 stays byte-identical) and, from its own
 `Generator(PCG64([seed, 2]))`, adds what real driving frames have and generator 1 lacks:
 
@@ -30,6 +31,8 @@ from semarflow_core import labels as L
 
 from . import scene as sc
 from .scene import BOX, ELLIPSOID, Motion, Prim, SceneObject
+from .shapes import draw_seed as _seed
+from .shapes import pick_color
 
 _PALETTES = {
     "old_town": [(0.85, 0.70, 0.45), (0.90, 0.84, 0.70), (0.72, 0.38, 0.28), (0.88, 0.66, 0.60),
@@ -55,13 +58,7 @@ _VEHICLE_COLORS = [(0.75, 0.75, 0.78), (0.08, 0.08, 0.09), (0.92, 0.92, 0.93),
 
 
 def _c(rng: np.random.Generator, palette, jitter: float = 0.08) -> tuple[float, float, float]:
-    base = np.asarray(palette[int(rng.integers(len(palette)))])
-    col = np.clip(base * (1.0 + rng.uniform(-jitter, jitter, 3)), 0.0, 1.0)
-    return tuple(float(x) for x in col)
-
-
-def _seed(rng: np.random.Generator) -> int:
-    return int(rng.integers(1, 2**31 - 1))
+    return pick_color(rng, palette, jitter)
 
 
 def _sidewalks(scene: sc.Scene) -> dict[int, tuple[float, float, float]]:
@@ -345,7 +342,8 @@ def _light(rng: np.random.Generator) -> dict:
 
 
 def enrich(scene: sc.Scene, seed: int) -> sc.Scene:
-    """The generator-2 version of the generator-1 `scene` of `seed` (see module doc)."""
+    """The generator-1 `scene` of `seed` with generator 2's additions (see module doc);
+    the caller stamps the generator's number on it."""
     rng = np.random.Generator(np.random.PCG64([int(seed), 2]))
     static = _recolor(rng, scene.objects[0].prims)
     static += _thin_structures(rng, scene)
@@ -354,4 +352,4 @@ def enrich(scene: sc.Scene, seed: int) -> sc.Scene:
         o.motion) for o in scene.objects[1:]]
     objects = [SceneObject("static", static), *others, *_people(rng, scene)]
     return dataclasses.replace(scene, objects=objects, ego=_ego(rng, scene.ego),
-                               sky_seed=_seed(rng), version=2, **_light(rng))
+                               sky_seed=_seed(rng), **_light(rng))

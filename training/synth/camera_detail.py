@@ -1,4 +1,4 @@
-"""Generator 3 appearance: generator 2's streets and materials, with the texture contrast
+"""What generator 3 adds: generator 2's streets and materials, with the texture contrast
 and tonal range of real camera frames.
 
 Generator 2's frames are flatter than real driving frames at the scale a flow network
@@ -16,8 +16,9 @@ those of generator 2:
 - textures are filtered with half the pixel footprint (`FOOT_SCALE`): detail reaches a
   period of two pixels, as the sharpening of a real camera and the estimator's bilinear
   downscale of a real frame leave it, instead of fading out at four;
-- a camera tone curve per scene (`tone`): a contrast power around mid-grey, then a
-  display gamma, both drawn per scene, for the real frames' wider brightness spread.
+- a camera tone curve per scene (`draw_tone`, applied by `tone.tone`): a contrast power
+  around mid-grey, then a display gamma, both drawn per scene, for the real frames' wider
+  brightness spread.
 
 Same rules as textures.py: footprint band-limiting, integer hashing, float32 arithmetic.
 """
@@ -26,8 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import fine_textures
 from . import scene as sc
-from . import textures_v2 as tx2
 from .textures import F32, Surf, cell_random, fbm2
 
 FOOT_SCALE = 0.5  # texture filter width in pixel footprints (generators 1 and 2: 1.0)
@@ -40,7 +41,6 @@ MATERIAL_DETAIL = {sc.M_CAR_BODY: 1.5, sc.M_CAR_CABIN: 1.5}
 GROUND_DETAIL = (1.0, 2.0)  # per-scene range of the ground's detail strength
 TONE_CONTRAST = (1.1, 1.5)  # per-scene range of the contrast power
 TONE_GAMMA = (1.1, 1.5)  # per-scene range of the display gamma
-_MID_GREY = 0.3  # the linear value the contrast power leaves unchanged
 
 
 def _with_detail(base, strength: float):
@@ -56,12 +56,12 @@ def _with_detail(base, strength: float):
 
 
 MATERIALS = {m: _with_detail(f, MATERIAL_DETAIL.get(m, DEFAULT_DETAIL))
-             for m, f in tx2.MATERIALS.items()}
+             for m, f in fine_textures.MATERIALS.items()}
 
 
 def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
     """Generator 2's road and terrain with the detail layer at the scene's strength."""
-    alb, ids = tx2.ground(s, g)
+    alb, ids = fine_textures.ground(s, g)
     d = fbm2(s.wx, s.wy, g.tex_seed + 103, s.foot, DETAIL_FREQ, DETAIL_OCTAVES, DETAIL_GAIN)
     lo, hi = GROUND_DETAIL
     r = float(cell_random(np.zeros(1, np.int32), np.zeros(1, np.int32), g.tex_seed + 107)[0])
@@ -69,21 +69,9 @@ def ground(s: Surf, g: sc.GroundLayout) -> tuple[np.ndarray, np.ndarray]:
     return np.clip(alb * (F32(1.0) + amp * d)[:, None], 0.0, 1.5), ids
 
 
-sky = tx2.sky
-
 
 def draw_tone(seed: int) -> tuple[float, float]:
     """The (contrast, gamma) of the scene of `seed`, from a stream of its own (the
     street, objects and light of generator 2 stay exactly as they are)."""
     rng = np.random.Generator(np.random.PCG64([int(seed), 0x70E3]))
     return float(rng.uniform(*TONE_CONTRAST)), float(rng.uniform(*TONE_GAMMA))
-
-
-def tone(rgb: np.ndarray, contrast: float, gamma: float) -> np.ndarray:
-    """Camera tone curve on linear colours: mid * (x / mid)^contrast, then x^(1/gamma)."""
-    if contrast == 1.0 and gamma == 1.0:
-        return rgb
-    mid = F32(_MID_GREY)
-    x = np.maximum(rgb, F32(1e-4)) / mid
-    x = mid * np.power(x, F32(contrast))
-    return np.power(x, F32(1.0 / gamma)).astype(F32)
