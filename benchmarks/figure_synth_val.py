@@ -21,7 +21,7 @@ from semarflow_core.errors import DatasetError
 from semarflow_core.fileutil import atomic_write
 from semarflow_core.flow_viz import error_image, flow_to_color
 from semarflow_core.labels import colorize
-from semarflow_ros.commands.demo import labeled_tile
+from semarflow_ros.demo_preview import labeled_tile
 
 
 def main() -> int:

@@ -12,7 +12,15 @@ from mcap_ros2.decoder import DecoderFactory
 
 from semarflow_core import metrics
 from semarflow_core.checkpoint import save_checkpoint
+from semarflow_core.flow_viz import flow_to_color
 from semarflow_core.model import ModelConfig, build_model
+from semarflow_ros.demo_preview import (
+    BOUNDARY_RGB,
+    LEGEND_HEIGHT,
+    boundary_overlay,
+    flow_scale,
+    labeled_tile,
+)
 
 
 def _flows(mcap: Path, topic: str) -> dict[int, np.ndarray]:
@@ -79,11 +87,42 @@ def test_demo_writes_bag_previews_and_reports_accuracy(tmp_path):
 
     png = cv2.imread(str(out / "demo_preview.png"))
     assert png is not None and png.shape[1] == 5 * 416  # five half-size tiles per row
+    assert png.shape[0] == 2 * 128 + LEGEND_HEIGHT  # two pairs, then the legend
     assert png.std() > 10  # not a blank image
+    # flow is coloured on the drive's scale, printed and stated in the legend
+    flows = _flows(mcaps[0], "/semarflow/flow")
+    scale = flow_scale(list(flows.values()))
+    line = re.search(r"flow colour: full colour at ([0-9.]+) px \(95th percentile", proc.stdout)
+    assert line and abs(float(line.group(1)) - scale) < 0.06, proc.stdout
+    first = flows[min(flows)]
+    want = labeled_tile(flow_to_color(first, max_flow=scale), "flow")
+    tile = png[:128, 2 * 416:3 * 416, ::-1]
+    np.testing.assert_array_equal(tile[24:], want[24:])  # below the tile's label
     gif = (out / "demo_preview.gif").read_bytes()
     assert gif[:6] in (b"GIF89a", b"GIF87a")
 
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    refused = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert refused.returncode == 2 and "--force" in refused.stderr  # earlier outputs kept
+    again = subprocess.run([*cmd, "--force"], capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     assert "rendering the sample bag" not in again.stdout  # the sample bag is reused
     assert np.array_equal(cv2.imread(str(out / "demo_preview.png")), png)  # deterministic
+
+
+def test_flow_scale_is_robust_and_boundaries_stay_visible():
+    rng = np.random.default_rng(0)
+    flows = [rng.normal(0, 4, (40, 60, 2)).astype(np.float32) for _ in range(3)]
+    base = flow_scale(flows)
+    mags = np.concatenate([np.linalg.norm(f, axis=-1).ravel() for f in flows])
+    assert abs(base - np.percentile(mags, 95)) < 1e-4
+    flows[0][:2, :2] = 500.0  # a few very fast pixels (a car passing close)
+    flows[1][5, 5] = np.nan  # and a non-finite one
+    assert abs(flow_scale(flows) - base) < 0.05 * base
+    assert flow_scale([np.zeros((4, 4, 2), np.float32)]) == 1.0
+    img = np.full((40, 60, 3), 200, np.uint8)
+    boundary = np.zeros((40, 60), bool)
+    boundary[20, 10:50] = True  # one pixel thin
+    small = labeled_tile(boundary_overlay(img, boundary), "")
+    # still visible after the half-size resize: a row of nearly boundary-coloured pixels
+    row = small[10, 8:22].astype(int)
+    assert (np.abs(row - np.array(BOUNDARY_RGB)).max(axis=1) < 60).all(), row

@@ -2,11 +2,14 @@
 
 1. Renders the sample bag once (a 10 Hz procedural drive with camera images, semantic
    maps and exact ground-truth flow, the same generator as `semarflow synth --bag`) into
-   OUT/sample_drive/ and reuses it afterwards.
+   OUT/sample_drive/ and reuses it afterwards. The drive (seed DEMO_SEED, generator 2)
+   was picked for flow with structure: the ego car turning at an intersection, a truck
+   crossing, oncoming and turning cars, pedestrians.
 2. Replays it through the bundled SemARFlow model with `semarflow replay`'s code path,
    writing OUT/demo/ (rosbag2 MCAP: flow, flow colour, motion boundaries, inputs copied).
 3. Writes OUT/demo_preview.png (per pair: image, semantics, flow, motion boundaries,
-   error against ground truth) and OUT/demo_preview.gif (the sequence, animated).
+   error against ground truth; flow coloured on one scale for the drive, stated in the
+   legend: `semarflow_ros.demo_preview`) and OUT/demo_preview.gif (the sequence).
 4. Prints where everything is, the frames per second, and EPE / Fl against ground truth.
 """
 
@@ -15,15 +18,16 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
 
 from . import add_model_arguments
 
-DEMO_SEED = 1_500_000  # an evaluation-reserved seed: the bundled model never trained on it
+# an evaluation-reserved seed (the bundled model never trained on it) whose generator-2
+# street has the ego car turning (0.11 rad/s at 3.5 m/s), a truck crossing, oncoming and
+# turning cars and pedestrians in view (docs/node.md, "Demo")
+DEMO_SEED = 1_502_779
+DEMO_GENERATOR = 2
 DEMO_FRAMES = 16
 DEMO_SIZE = (256, 832)
-PREVIEW_ROWS = 4
-TILE_SCALE = 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +46,8 @@ def ensure_sample_bag(path: Path, frames: int, progress: bool) -> Path:
     from semarflow_ros.synth_bag import write_synth_bag
 
     stamp_file = path.parent / f".{path.name}.json"
-    wanted = {"seed": DEMO_SEED, "frames": frames, "size": list(DEMO_SIZE)}
+    wanted = {"seed": DEMO_SEED, "generator": DEMO_GENERATOR, "frames": frames,
+              "size": list(DEMO_SIZE)}
     if path.exists() and stamp_file.exists():
         try:
             if json.loads(stamp_file.read_text()) == wanted:
@@ -52,61 +57,9 @@ def ensure_sample_bag(path: Path, frames: int, progress: bool) -> Path:
     print(f"rendering the sample bag ({frames} frames at {DEMO_SIZE[1]}x{DEMO_SIZE[0]}) "
           f"-> {path}", flush=True)
     write_synth_bag(path, DEMO_SEED, frames, DEMO_SIZE, noise=True, force=True,
-                    progress=None)
+                    progress=None, generator=DEMO_GENERATOR)
     stamp_file.write_text(json.dumps(wanted))
     return path
-
-
-def labeled_tile(img, label: str):
-    """Half-size copy of `img` with `label` written in its top-left corner."""
-    import cv2
-    import numpy as np
-
-    small = cv2.resize(np.ascontiguousarray(img), None, fx=TILE_SCALE, fy=TILE_SCALE,
-                       interpolation=cv2.INTER_AREA)
-    cv2.putText(small, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3,
-                cv2.LINE_AA)
-    cv2.putText(small, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
-                cv2.LINE_AA)
-    return small
-
-
-def preview_row(result: Any) -> Any:
-    """One row of the preview: image | semantics | flow | motion boundaries | error map."""
-    import numpy as np
-
-    from semarflow_core.flow_viz import error_image
-    from semarflow_core.labels import colorize
-
-    img = result.image1
-    sem = colorize(result.labels1) if result.labels1 is not None else np.zeros_like(img)
-    bnd = img.copy()
-    bnd[result.motion_boundary] = (255, 0, 255)
-    tiles = [labeled_tile(img, "image t"), labeled_tile(sem, "semantics"),
-             labeled_tile(result.flow_color, "flow")]
-    tiles.append(labeled_tile(bnd, "motion boundaries"))
-    if result.gt_flow is not None:
-        err = error_image(result.flow, result.gt_flow, result.gt_valid)
-        epe = result.metrics["EPE_all"] if result.metrics else float("nan")
-        tiles.append(labeled_tile(err, f"error (EPE {epe:.2f} px)"))
-    return np.concatenate(tiles, axis=1)
-
-
-def write_previews(results: list[Any], png: Path, gif: Path) -> None:
-    """Grid PNG of a few pairs and an animated GIF of all of them (atomic writes)."""
-    import cv2
-    import imageio.v3 as iio
-    import numpy as np
-
-    from semarflow_core.fileutil import atomic_write
-
-    rows = [preview_row(r) for r in results]
-    pick = np.linspace(0, len(rows) - 1, min(PREVIEW_ROWS, len(rows))).round().astype(int)
-    grid = np.concatenate([rows[i] for i in sorted(set(pick))], axis=0)
-    with atomic_write(png) as tmp:
-        cv2.imwrite(str(tmp), grid[..., ::-1])
-    with atomic_write(gif) as tmp:
-        iio.imwrite(tmp, np.stack(rows), extension=".gif", duration=200, loop=0)
 
 
 def _check_outputs(out: Path, force: bool) -> None:
@@ -126,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from bags.replay import replay_bag
     from semarflow_core.errors import InputError
     from semarflow_core.estimator import FlowEstimator
+    from semarflow_ros.demo_preview import write_previews
 
     if args.frames < 2:
         raise InputError(f"--frames must be >= 2, got {args.frames}")
@@ -143,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
                          overwrite=args.force, progress=not args.no_progress,
                          keep_results=args.frames)
     png, gif = out / "demo_preview.png", out / "demo_preview.gif"
-    write_previews(summary.results, png, gif)
+    scale = write_previews(summary.results, png, gif)
     print()
     for line in summary.lines():
         print(line)
@@ -152,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
           "or `ros2 bag play`)")
     print(f"preview:     {png}")
     print(f"animation:   {gif}")
+    print(f"flow colour: full colour at {scale:.1f} px (95th percentile of this drive's "
+          "flow; legend in the preview)")
     print(f"throughput:  {summary.fps:.2f} frame pairs/s on {summary.device} "
           f"({summary.engine} {summary.precision})")
     if summary.metrics:
