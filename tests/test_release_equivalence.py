@@ -233,16 +233,15 @@ def _cutout(cls: str, mask: np.ndarray) -> Cutout:
     return Cutout(cls, int(y0), int(x0), mask[y0:y1, x0:x1].astype(bool))
 
 
-def test_semantic_augmentation_pass_matches_the_release() -> None:
-    fx = fixture("sem_aug")
-    cfg = SemAugConfig(frame2_blend="soft", sky_only_pass=False)
+def _release_pass(fx: dict[str, np.ndarray], cfg: SemAugConfig) -> dict[str, torch.Tensor]:
+    """semantic_augment's steps without its random draws: the fixture's two pastes (a car,
+    then a pole group, with the fixture's motions), the sky rule, the loss mask."""
     img1, img2, src = (torch.from_numpy(fx[k]) for k in ("img1", "img2", "img_src"))
     sem_t = torch.from_numpy(fx["sem_tgt"]).long()
     sem_s = torch.from_numpy(fx["sem_src"]).long()
     flow, noc = torch.from_numpy(fx["flow"]), torch.from_numpy(fx["noc"])
     b, _, h, w = img1.shape
-    target, extra = sky_prior(sem_t, flow.clone(), cfg)
-    st = PassSample(img1.clone(), img2.clone(), sem_t.clone(), sem_t.clone(), target,
+    st = PassSample(img1.clone(), img2.clone(), sem_t.clone(), sem_t.clone(), flow.clone(),
                     torch.zeros(b, 1, h, w), torch.zeros(b, 1, h, w))
     for obj, cls in (("car", "vehicle"), ("pole", "pole")):
         masks = fx[f"{obj}_mask"][:, 0]
@@ -251,7 +250,13 @@ def test_semantic_augmentation_pass_matches_the_release() -> None:
         np.testing.assert_allclose(torch.stack([e["flow"] for e in entries]).numpy(),
                                    fx[f"{obj}_mean_flow"], rtol=1e-5, atol=1e-6)
         paste_slot(st, entries, torch.from_numpy(fx[f"{obj}_motion"]), cfg)
-    out = finish_sample(st, noc, extra, cfg)
+    st.target, extra = sky_prior(st.sem1, st.target, cfg)
+    return finish_sample(st, noc, extra, cfg)
+
+
+def test_semantic_augmentation_pass_matches_the_release() -> None:
+    fx = fixture("sem_aug")
+    out = _release_pass(fx, SemAugConfig(frame2_blend="soft", sky_only_pass=False))
     np.testing.assert_allclose(out["img1"].numpy(), fx["out_img1"], atol=1e-6)
     np.testing.assert_allclose(out["img2"].numpy(), fx["out_img2"], atol=1e-5)
     np.testing.assert_array_equal(out["sem1"].numpy(), fx["out_sem1"])
@@ -260,6 +265,21 @@ def test_semantic_augmentation_pass_matches_the_release() -> None:
     assert float(fx["out_sem2_others"]) == 0 and float(out["sem2"][:, [1, 2, 3]].abs().max()) == 0
     np.testing.assert_allclose(out["flow"].numpy(), fx["out_flow"], atol=1e-5)
     np.testing.assert_allclose(out["valid"].numpy(), fx["out_valid"], atol=1e-6)
+    # this code's thresholded blend is another frame 2
+    ours = _release_pass(fx, SemAugConfig(sky_only_pass=False))
+    assert float((ours["img2"] - out["img2"]).abs().max()) > 0.05
+
+
+def test_loss_on_new_occlusions_only_matches_the_release() -> None:
+    """Table 4's row: sem_aug.new_occ_mask soft, the release's mask of that option."""
+    fx = fixture("sem_aug")
+    cfg = SemAugConfig(frame2_blend="soft", loss_on_new_occ_only=True, new_occ_mask="soft")
+    out = _release_pass(fx, cfg)
+    np.testing.assert_allclose(out["valid"].numpy(), fx["out_valid_new_occ"], atol=1e-5)
+    assert 0 < float(fx["out_valid_new_occ"].mean()) < 1
+    cfg.new_occ_mask = "thresholded"
+    ours = _release_pass(fx, cfg)["valid"].numpy()
+    assert np.abs(ours - fx["out_valid_new_occ"]).max() > 0.1
 
 
 @pytest.mark.parametrize("i", [0, 1])

@@ -37,6 +37,7 @@ SWITCHES: tuple[Switch, ...] = (
     Switch("sem_aug.frame2_blend", "threshold", "soft", "Semantic augmentation (d)"),
     Switch("sem_aug.sky_only_pass", True, False, "Semantic augmentation (e)"),
     Switch("sem_aug.box_size", "count", "extent", "Semantic augmentation (f)"),
+    Switch("sem_aug.new_occ_mask", "thresholded", "soft", "Semantic augmentation (g)"),
     Switch("optim.reset_at_stage_switch", False, True, "Schedule (b)"),
     Switch("optim.decay_biases", True, False, "Schedule (c)"),
     Switch("optim.eps", 1.0e-8, 1.0e-7, "Schedule (c)"),

@@ -60,6 +60,7 @@ class SemAugConfig:
     frame2_blend: str = "threshold"      # (d) threshold | soft
     sky_only_pass: bool = True           # (e) true | false (needs a full class cache)
     box_size: str = "count"              # (f) count (pixels, inclusive) | extent (max - min)
+    new_occ_mask: str = "thresholded"    # (g) thresholded | soft (loss_on_new_occ_only)
     classes: tuple[str, ...] = field(init=False, default=())
 
     def __post_init__(self) -> None:
@@ -332,6 +333,7 @@ class PassSample:
     target: torch.Tensor
     objects: torch.Tensor
     objects2: torch.Tensor
+    new_occ: torch.Tensor | None = None  # `new_occ_mask: soft`: the soft newly covered mask
 
 
 def paste_slot(st: PassSample, entries: list[dict[str, torch.Tensor]], motion: torch.Tensor,
@@ -346,6 +348,10 @@ def paste_slot(st: PassSample, entries: list[dict[str, torch.Tensor]], motion: t
     src = pixel_grid(b, h, w, dev, torch.float32) - motion.view(b, 2, 1, 1)
     w_mask = sample_at(c_mask, src, padding="zeros")
     m2 = w_mask >= 0.5
+    if cfg.loss_on_new_occ_only and cfg.new_occ_mask == "soft":
+        # the release: this paste's shifted mask warped back by the target before it
+        covered = warp(w_mask, st.target, padding="zeros")
+        st.new_occ = covered if st.new_occ is None else torch.maximum(st.new_occ, covered)
     if cfg.frame2_blend == "soft":  # the release: the shifted frame blended by the soft mask
         full_img, full_sem = _margin_canvas(entries, h, w, dev)
         st.img1 = torch.where(m1, full_img, st.img1)
@@ -409,7 +415,6 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
     dev = img1.device
     target = flow.detach().float().clone()
     noc = noc.float()
-    target, extra = sky_prior(sem1, target, cfg)
     st = PassSample(img1.clone(), img2.clone(), sem1.clone(), sem2.clone(), target,
                     torch.zeros(b, 1, h, w, device=dev), torch.zeros(b, 1, h, w, device=dev))
     # per image a random order of the ready classes
@@ -420,13 +425,21 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
     for slot in range(len(ready)):
         entries = _slot_entries(cache, orders, slot, cfg.entry_draw, gen)
         paste_slot(st, entries, _draw_motion(entries, cfg, gen, dev), cfg)
+    # the sky rule on frame 1 after the pastes, as the release (objects keep their motion)
+    st.target, extra = sky_prior(st.sem1, st.target, cfg)
     return finish_sample(st, noc, extra, cfg)
 
 
 def finish_sample(st: PassSample, noc: torch.Tensor, extra: torch.Tensor,
                   cfg: SemAugConfig) -> dict[str, torch.Tensor]:
     """The third pass's inputs, target and loss mask once every object is pasted."""
-    if cfg.loss_on_new_occ_only:
+    if cfg.new_occ_mask not in ("thresholded", "soft"):
+        raise ValueError(f"sem_aug.new_occ_mask must be thresholded or soft, got "
+                         f"{cfg.new_occ_mask!r}")
+    if cfg.loss_on_new_occ_only and cfg.new_occ_mask == "soft":
+        new_occ = st.new_occ if st.new_occ is not None else torch.zeros_like(st.objects)
+        valid = torch.maximum(torch.maximum(st.objects, new_occ), extra)
+    elif cfg.loss_on_new_occ_only:
         # frame-1 background pixels whose correspondence is now covered by a pasted object
         covered = warp(st.objects2, st.target, padding="zeros")
         new_occ = (covered > 0.5).float() * (1 - st.objects) * noc

@@ -257,6 +257,8 @@ def sem_aug(rel) -> dict[str, np.ndarray]:
     state = {"img1_tgt": torch.from_numpy(tgt1), "img2_tgt": torch.from_numpy(tgt2),
              "sem1_tgt": _onehot(sem_t), "sem2_tgt": _onehot(sem_t), "flow_tgt": flow_t,
              "noc_tgt": torch.from_numpy(noc)}
+    state0 = dict(state)
+    names = ("img1_tgt", "img2_tgt", "sem1_tgt", "sem2_tgt", "flow_tgt", "noc_tgt")
     for obj, mask in (("car", car), ("pole", pole)):
         obj_mask = torch.from_numpy(mask)
         # trainer/kitti_trainer_ar.py: the cached object's mean flow
@@ -266,7 +268,6 @@ def sem_aug(rel) -> dict[str, np.ndarray]:
             {**state, "img_src": torch.from_numpy(src), "sem_src": _onehot(sem_s),
              "obj_mask": obj_mask, "motion": torch.from_numpy(motions[obj])},
             return_new_occ=False)
-        names = ("img1_tgt", "img2_tgt", "sem1_tgt", "sem2_tgt", "flow_tgt", "noc_tgt")
         state = dict(zip(names, res[:6]))
     img1_ot, img2_ot, sem1_ot, sem2_ot = (state[k] for k in names[:4])
     flow_ot, noc_ot = state["flow_tgt"], state["noc_tgt"]
@@ -274,6 +275,17 @@ def sem_aug(rel) -> dict[str, np.ndarray]:
     sky_mask = sem1_ot[:, 10:11]
     flow_ot = sky_mask * (flow_ot / 2) + (1 - sky_mask) * flow_ot
     noc_ot = torch.max(noc_ot, sky_mask)
+    # the Table 4 row "loss on new occlusions only" (ot_focus_new_occ): the mask starts
+    # empty and gains each paste's object and newly covered pixels, then the sky
+    state2 = {**state0, "noc_tgt": torch.zeros_like(state0["noc_tgt"])}
+    for obj, mask in (("car", car), ("pole", pole)):
+        res = rel["oc"].add_fake_object(
+            {**state2, "img_src": torch.from_numpy(src), "sem_src": _onehot(sem_s),
+             "obj_mask": torch.from_numpy(mask), "motion": torch.from_numpy(motions[obj])},
+            return_new_occ=True)
+        state2 = dict(zip(names, res[:6]))
+        state2["noc_tgt"] = torch.max(state2["noc_tgt"], res[7])
+    out["out_valid_new_occ"] = torch.max(state2["noc_tgt"], state2["sem1_tgt"][:, 10:11]).numpy()
     others = [c for c in range(19) if c not in SEM_CLASSES]
     out.update({"out_img1": img1_ot.numpy(), "out_img2": img2_ot.numpy(),
                 "out_sem1": sem1_ot.argmax(1).numpy().astype(np.uint8),

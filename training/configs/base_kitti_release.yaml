@@ -51,6 +51,7 @@ sem_aug:
   frame2_blend: soft
   sky_only_pass: false
   box_size: extent
+  new_occ_mask: soft
 run:
   val_resize: half_pixel
   val_empty_occ: zero
