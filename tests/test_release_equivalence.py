@@ -494,3 +494,33 @@ def test_a_bad_switch_value_is_one_input_error(override: str) -> None:
                                                                         "entry_draw")):
         load_config(CONFIGS / "kitti_final.yaml", [override])
 
+
+def test_a_short_run_with_every_release_switch_trains(tmp_path) -> None:
+    """The switches wired through the trainer: two data stages (a new Adam at the second),
+    the AR pass with soft one-hot labels, the third pass with jittered background and the
+    soft blend; every term finite and computed."""
+    import json
+
+    from _training_data import make_sequences, tiny_config
+
+    from training.config import resolve
+    from training.trainer import run_training
+
+    data = make_sequences(tmp_path / "seq", n_seq=1, n_frames=3)
+    cfg = tiny_config(data, ckpt_every=100, val_every=100, tensorboard=False, amp="none")
+    stage = cfg["data"]["stages"][0]
+    cfg["data"]["stages"] = [stage, {"start": 2, "dataset": stage["dataset"]}]
+    cfg["optim"].update(iters=4, lr=[{"start": 0, "type": "constant", "lr": 1e-4}])
+    cfg["ar"]["start"], cfg["sem_aug"]["start"] = 1, 1
+    for sw in SWITCHES:
+        section, key = sw.key.split(".")
+        cfg.setdefault(section, {})[key] = sw.release
+    run_training(resolve(cfg), out=tmp_path / "run")
+    logs = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    last = [r for r in logs if "loss/total" in r][-1]
+    assert last["iteration"] == 4 and {"loss/ar", "loss/aug"} <= set(last)
+    state = torch.load(tmp_path / "run" / "checkpoints" / "state_rank0.pt", weights_only=True)
+    steps = {float(v["step"]) for v in state["optimizer"]["state"].values()}
+    assert steps == {2.0}  # Adam rebuilt at the stage switch (iteration 2 of 4)
+    assert len(state["optimizer"]["param_groups"]) == 3
+
