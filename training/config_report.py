@@ -12,7 +12,7 @@ import yaml
 
 from semarflow_core.errors import InputError
 from training.config import DEFAULTS, FREE_FORM, load_config, parse_override
-from training.release_switches import SWITCHES
+from training.release_switches import SWITCHES, behaviour, value_at
 
 
 def _chain(path: Path, seen: tuple[Path, ...] = ()) -> list[tuple[Path, dict[str, Any]]]:
@@ -74,12 +74,9 @@ def report(path: str | Path, overrides: list[str] | None = None) -> str:
         name = ".".join(key)
         lines.append(f"{name}: {json.dumps(value)}  # {src.get(name, 'default')}")
     lines.append("# release switches (docs/method.md, 'Release:' paragraphs)")
+    which_of = behaviour(cfg)
     for sw in SWITCHES:
-        value = cfg
-        for part in sw.key.split("."):
-            value = value[part]
-        which = ("release" if value == sw.release else "this code" if value == sw.ours
-                 else "other")
+        value, which = value_at(cfg, sw.key), which_of[sw.key]
         lines.append(f"# {sw.key}: {json.dumps(value)} = {which} "
                      f"(release {json.dumps(sw.release)}, this code {json.dumps(sw.ours)}; "
                      f"from {src.get(sw.key, 'default')})")
