@@ -169,14 +169,16 @@ def test_affine_draws_follow_the_release_distribution() -> None:
 
 
 def test_ar_noise_follows_the_release_distribution() -> None:
-    """ar.noise_std 0.04: the per-image noise std on a flat frame, U(0, 0.04) as released
-    (the release draws one std per batch, this code one per image: same per-image law)."""
+    """ar.noise_std 0.04: the per-image noise std on a flat frame, U(0, 0.04) as released;
+    ar.noise_draw per_batch: one std for the batch, as released (this code: one per pair)."""
     fx = fixture("ar_transform")
     n, h, w = 2000, 16, 32  # the release's 24 x 48 frames give its std to within 3 %
     grey = torch.full((n, 3, h, w), 0.5)
     zeros = torch.zeros(n, 2, h, w)
-    tr = ar_transform(grey, grey, None, None, zeros, torch.ones(n, 1, h, w),
-                      release_ar_config(), torch.Generator().manual_seed(3))
+    cfg = release_ar_config()
+    cfg.noise_draw = "per_image"  # the same law per image; 2000 batches in one
+    tr = ar_transform(grey, grey, None, None, zeros, torch.ones(n, 1, h, w), cfg,
+                      torch.Generator().manual_seed(3))
     stds = (tr["img1"] - tr["img1"].mean((1, 2, 3), keepdim=True)).flatten(1).std(1)
     gap = np.abs((stds.numpy()[:, None] <= fx["noise_std_q"][None]).mean(0) - fx["quantiles"])
     assert gap.max() < 0.12  # KS distance, 400 release draws against 2000: p < 0.001
@@ -185,6 +187,10 @@ def test_ar_noise_follows_the_release_distribution() -> None:
     stds = (tr["img1"] - tr["img1"].mean((1, 2, 3), keepdim=True)).flatten(1).std(1)
     gap = np.abs((stds.numpy()[:, None] <= fx["noise_std_q"][None]).mean(0) - fx["quantiles"])
     assert gap.max() > 0.3  # this code's 0.02
+    prm = sample_params(8, h, w, release_ar_config(), torch.Generator().manual_seed(1), "cpu")
+    assert torch.all(prm.noise == prm.noise[0]) and float(prm.noise[0]) > 0  # one per batch
+    prm = sample_params(8, h, w, ARConfig(), torch.Generator().manual_seed(1), "cpu")
+    assert len(set(prm.noise.tolist())) == 8
 
 
 def test_jitter_before_the_warp_gives_the_semantic_augmentation_its_background() -> None:

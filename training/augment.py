@@ -50,6 +50,7 @@ class ARConfig:
     rotate_between_draw: str = "uniform"  # uniform in +-rotate_between | fixed_min (-it)
     mask_resample: str = "nearest"       # nearest | bilinear
     label_warp: str = "nearest"          # nearest (trainIds) | bilinear_onehot
+    noise_draw: str = "per_image"        # per_image | per_batch (one std for the batch)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ARConfig:
@@ -148,8 +149,19 @@ def _appearance_params(b: int, cfg: ARConfig, gen: torch.Generator, device: torc
         saturation=u(1 - cfg.saturation, 1 + cfg.saturation),
         blur=torch.rand(b, generator=gen, device=device) < cfg.blur_prob,
         sigma=u(*cfg.blur_sigma),
-        noise=u(0.0, cfg.noise_std),
+        noise=_noise_std(u, cfg),
     )
+
+
+def _noise_std(u, cfg: ARConfig) -> torch.Tensor:
+    """The noise std of each pair: U(0, noise_std) per pair, or one draw for the whole
+    batch as the release (`noise_draw: per_batch`)."""
+    std = u(0.0, cfg.noise_std)
+    if cfg.noise_draw == "per_batch":
+        return std[:1].expand_as(std).clone()
+    if cfg.noise_draw != "per_image":
+        raise ValueError(f"ar.noise_draw must be per_image or per_batch, got {cfg.noise_draw!r}")
+    return std
 
 
 def apply_affine(m: torch.Tensor, pts: torch.Tensor) -> torch.Tensor:

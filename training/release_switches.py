@@ -30,6 +30,7 @@ SWITCHES: tuple[Switch, ...] = (
     Switch("ar.affine_space", "pixels", "normalised", "AR self-supervision (b)"),
     Switch("ar.rotate_between_draw", "uniform", "fixed_min", "AR self-supervision (c)"),
     Switch("ar.noise_std", 0.02, 0.04, "AR self-supervision (d)"),
+    Switch("ar.noise_draw", "per_image", "per_batch", "AR self-supervision (f)"),
     Switch("ar.mask_resample", "nearest", "bilinear", "AR self-supervision (e)"),
     Switch("sem_aug.background", "plain", "jittered", "Semantic augmentation (a)"),
     Switch("sem_aug.vehicles_cached", "all", "one_random", "Semantic augmentation (b)"),

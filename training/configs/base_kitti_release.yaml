@@ -42,6 +42,7 @@ ar:
   affine_space: normalised
   rotate_between_draw: fixed_min
   noise_std: 0.04
+  noise_draw: per_batch
   mask_resample: bilinear
   label_warp: bilinear_onehot
 sem_aug:
