@@ -208,9 +208,9 @@ class Run:
         t0 = time.perf_counter()
         if self.device.type == "cuda":  # fixed crop and batch: autotuned convolutions pay
             torch.backends.cudnn.benchmark = True
-        st.validate()  # the starting weights: the curve's first point
         last_save = last_val = time.perf_counter()
         try:
+            st.validate()  # the starting weights: the curve's first point
             while True:
                 step_s = st.step_times[-1] if st.step_times else 0.0
                 if self.deadline.left() < a.reserve + step_s:
@@ -230,11 +230,14 @@ class Run:
                     self.write_report()
         except Exception as exc:  # the state of the last finished step is still saved
             self.error(f"training at iteration {st.trainer.iteration}", exc)
-        if not st.validation or st.validation[-1]["iteration"] != st.trainer.iteration:
-            st.validate()
-        st.note(f"# device_run: stopped at iteration {st.trainer.iteration} "
-                f"({st.steps} steps; time budget)")
-        self.rep["phases"]["last_save_s"] = st.save()
+        try:
+            if not st.validation or st.validation[-1]["iteration"] != st.trainer.iteration:
+                st.validate()
+            st.note(f"# device_run: stopped at iteration {st.trainer.iteration} "
+                    f"({st.steps} steps; time budget)")
+            self.rep["phases"]["last_save_s"] = st.save()
+        except Exception as exc:  # the last periodic save stays the returned state
+            self.error("final validation and save", exc)
         st.close()
         self.rep["phases"]["training_s"] = time.perf_counter() - t0
         log(f"training stopped at iteration {st.trainer.iteration} after {st.steps} steps")

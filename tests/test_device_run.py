@@ -193,3 +193,19 @@ def test_learning_rate_scaling_multiplies_the_schedule():
     for it in (0, 500, 9595, 29999, 35000):
         assert lr_at(it, scaled, 40000) == pytest.approx(f * lr_at(it, phases, 40000))
     assert phases[0]["max_lr"] == 1e-4  # the run's own schedule is left alone
+
+
+def test_a_variant_that_fails_is_reported_and_the_others_still_timed():
+    from benchmarks.device_kit import inference
+    from benchmarks.device_kit.outputs import Deadline
+
+    def broken(_k):
+        raise RuntimeError("no kernel for this dtype")
+
+    failed: dict[str, str] = {}
+    times, first = inference.time_calls(
+        {"eager_fp32": lambda _k: torch.zeros(1), "broken": broken}, torch.device("cpu"),
+        warmup=1, rounds=2, per_round=2, deadline=Deadline(1), reserve_s=0, failed=failed)
+    assert list(times) == ["eager_fp32"] and len(times["eager_fp32"]) == 4
+    assert list(first) == ["eager_fp32"]
+    assert "no kernel for this dtype" in failed["broken"]

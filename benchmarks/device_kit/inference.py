@@ -160,20 +160,27 @@ def _sync(device: torch.device) -> None:
 
 
 def time_calls(calls: dict[str, Callable[[int], Any]], device: torch.device, warmup: int,
-               rounds: int, per_round: int, deadline: Deadline,
-               reserve_s: float) -> tuple[dict[str, list[float]], dict[str, float]]:
+               rounds: int, per_round: int, deadline: Deadline, reserve_s: float,
+               failed: dict[str, str] | None = None,
+               ) -> tuple[dict[str, list[float]], dict[str, float]]:
     """Seconds per call of every callable, in interleaved rounds; and each one's first call
-    (set-up, autotuning). Stops early (fewer rounds) when the deadline comes near."""
+    (set-up, autotuning). A callable whose first calls fail is dropped (into `failed`);
+    the rounds stop early when the deadline comes near."""
     first: dict[str, float] = {}
-    for name, fn in calls.items():
-        _sync(device)
-        t0 = time.perf_counter()
-        fn(0)
-        _sync(device)
-        first[name] = time.perf_counter() - t0
-        for j in range(warmup):
-            fn(j)
-        _sync(device)
+    for name, fn in list(calls.items()):
+        try:
+            _sync(device)
+            t0 = time.perf_counter()
+            fn(0)
+            _sync(device)
+            first[name] = time.perf_counter() - t0
+            for j in range(warmup):
+                fn(j)
+            _sync(device)
+        except Exception as exc:  # one variant that cannot run is reported, not fatal
+            del calls[name]
+            if failed is not None:
+                failed[name] = fail_line(name, exc)
     times: dict[str, list[float]] = {name: [] for name in calls}
     for _ in range(rounds):
         for name, fn in calls.items():
@@ -231,8 +238,9 @@ def measure_size(ckpt: Any, size: tuple[int, int], device: torch.device, opts: d
     calls = {name: r.call for name, r in runners.items()}
     with torch.no_grad():
         times, first = time_calls(calls, device, opts["warmup"], opts["rounds"],
-                                  opts["per_round"], deadline, opts["reserve_s"])
+                                  opts["per_round"], deadline, opts["reserve_s"], res["failed"])
         rows = summarise(times, first)
+        runners = {name: r for name, r in runners.items() if name in rows}
         for name, r in runners.items():
             rows[name]["parity_vs_cpu_fp32"] = parity(r.call, pairs)
             rows[name]["runs_as"] = r.label
@@ -249,6 +257,8 @@ def _graph_pass(runners: dict[str, Runner], rows: dict[str, Any], pairs: list[Re
                 device: torch.device, opts: dict[str, Any], deadline: Deadline) -> dict:
     """Capture the fastest graph-capturable variant, time it beside eager_fp32 again."""
     eligible = [n for n in rows if runners[n].variant.how != "estimate"]
+    if BASELINE not in rows or not eligible:
+        return {"failed": "no eager variant ran"}
     best = min(eligible, key=lambda n: rows[n]["median_ms"])
     try:
         t0 = time.perf_counter()
