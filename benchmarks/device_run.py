@@ -152,7 +152,7 @@ class Run:
     def start_training(self) -> None:
         """Restore the snapshot, build the trainer, render synth-val, start the workers
         (they render the first batches while the inference part runs)."""
-        from benchmarks.device_kit.stretch import Stretch, prefetch_for
+        from benchmarks.device_kit.stretch import Stretch, loader_plan
 
         a = self.args
         opts = {"device": a.device, "amp": a.amp, "batch": a.batch, "workers": a.workers,
@@ -161,7 +161,7 @@ class Run:
                 "size": _size(a.train_size) if a.train_size else None,
                 "crop": _size(a.train_crop) if a.train_crop else None}
         crop = opts["crop"] or (192, 448)  # the long run's crop
-        opts["prefetch"] = prefetch_for({**opts, "crop": crop}, report.shm_free_bytes())
+        opts["workers"], opts["prefetch"] = loader_plan(opts, crop, report.shm_free_bytes())
         t0 = time.perf_counter()
         self.stretch = Stretch(a.snapshot, self.work, self.out, opts)
         self.rep["phases"]["training_setup_s"] = time.perf_counter() - t0

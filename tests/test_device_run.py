@@ -209,3 +209,15 @@ def test_a_variant_that_fails_is_reported_and_the_others_still_timed():
     assert list(times) == ["eager_fp32"] and len(times["eager_fp32"]) == 4
     assert list(first) == ["eager_fp32"]
     assert "no kernel for this dtype" in failed["broken"]
+
+
+def test_loader_plan_fits_the_shared_memory_batches_travel_through():
+    opts = {"workers": 14, "prefetch": 16, "batch": 8}
+    per_batch = 8 * 192 * 448 * stretch.BYTES_PER_PIXEL
+    assert stretch.loader_plan(opts, (192, 448), 64 * 2**30) == (14, 16)  # room: as asked
+    assert stretch.loader_plan(opts, (192, 448), None) == (14, 16)  # unknown: as asked
+    workers, prefetch = stretch.loader_plan(opts, (192, 448), 4 * 30 * per_batch)
+    assert (workers, prefetch) == (14, 2) and workers * prefetch <= 30
+    assert stretch.loader_plan(opts, (192, 448), 4 * 5 * per_batch) == (5, 1)
+    assert stretch.loader_plan(opts, (192, 448), 64 * 2**20) == (1, 1)  # docker's 64 MiB
+    assert stretch.loader_plan(opts, (192, 448), per_batch)[0] == 0  # main process renders

@@ -285,13 +285,17 @@ def stream_loader(tr: Any, batch: int, base_batch: int, workers: int,
                       persistent_workers=False)
 
 
-def prefetch_for(opts: dict[str, Any], shm_free: int | None) -> int:
-    """Batches each worker renders ahead: `opts['prefetch']`, capped so the queue takes
-    at most a quarter of the free shared memory (/dev/shm) the batches travel through."""
-    want = int(opts["prefetch"])
-    if not shm_free or not opts["workers"]:
-        return want
-    h, w = opts.get("crop") or (192, 448)
-    per_batch = opts["batch"] * h * w * BYTES_PER_PIXEL
-    fit = int(shm_free / 4 // (per_batch * opts["workers"]))
-    return max(1, min(want, fit))
+def loader_plan(opts: dict[str, Any], crop: tuple[int, int],
+                shm_free: int | None) -> tuple[int, int]:
+    """(workers, batches each renders ahead): `opts`' own, cut down so the queue takes at
+    most a quarter of the free shared memory (/dev/shm) that batches travel through; with
+    no room for one batch per worker, fewer workers (0: rendering in the main process)."""
+    workers, want = int(opts["workers"]), int(opts["prefetch"])
+    if not shm_free or not workers:
+        return workers, want
+    per_batch = opts["batch"] * crop[0] * crop[1] * BYTES_PER_PIXEL
+    room = int(shm_free / 4 // per_batch)  # batches that fit
+    workers = min(workers, room)
+    if workers == 0:
+        return 0, want
+    return workers, max(1, min(want, room // workers))
