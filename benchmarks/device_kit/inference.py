@@ -111,11 +111,11 @@ class Runner:
 
     def forward(self, xs: tuple) -> Any:
         """Flow of one pair: a 1 x 2 x H x W tensor on the device (numpy for estimate)."""
-        if self.variant.how == "estimate":
-            return self.estimator.estimate(*xs).forward
-        if self.is_cuda:
+        if self.is_cuda:  # global switches: set for every call (the rounds interleave)
             torch.backends.cudnn.allow_tf32 = self.variant.tf32
             torch.backends.cudnn.benchmark = self.variant.cudnn_benchmark
+        if self.variant.how == "estimate":
+            return self.estimator.estimate(*xs).forward
         with self._context():
             return self.model(*xs, finest_only=True)["flows_fw"][0]
 
@@ -264,14 +264,14 @@ def _graph_pass(runners: dict[str, Runner], rows: dict[str, Any], pairs: list[Re
         t0 = time.perf_counter()
         graph = GraphRunner(runners[best])
         capture_s = time.perf_counter() - t0
-    except Exception as exc:
+        calls = {BASELINE: runners[BASELINE].call, graph.label: graph.call}
+        times, first = time_calls(calls, device, opts["warmup"], opts["rounds"],
+                                  opts["per_round"], deadline, opts["reserve_s"])
+        out = summarise(times, first)
+        out[graph.label]["capture_s"] = capture_s
+        out[graph.label]["parity_vs_cpu_fp32"] = parity(graph.call, pairs)
+    except Exception as exc:  # capture or replay refused: reported, the rest stands
         return {"of": best, "failed": fail_line(f"CUDA graph of {best}", exc)}
-    calls = {BASELINE: runners[BASELINE].call, graph.label: graph.call}
-    times, first = time_calls(calls, device, opts["warmup"], opts["rounds"],
-                              opts["per_round"], deadline, opts["reserve_s"])
-    out = summarise(times, first)
-    out[graph.label]["capture_s"] = capture_s
-    out[graph.label]["parity_vs_cpu_fp32"] = parity(graph.call, pairs)
     return {"of": best, "rows": out}
 
 

@@ -86,6 +86,8 @@ def render_markdown(rep: dict[str, Any]) -> str:
         if graph.get("rows"):
             lines += _speed_rows({k: v for k, v in graph["rows"].items()
                                   if k.startswith("cuda_graph")})
+        elif graph.get("failed"):
+            lines.append(f"| cuda_graph[{graph.get('of', '-')}] | {graph['failed']} | | | | | |")
         for name, why in {**res.get("skipped", {}), **res.get("failed", {})}.items():
             lines.append(f"| {name} | {why} | | | | | |")
         lines.append("")
