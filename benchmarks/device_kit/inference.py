@@ -19,6 +19,8 @@ a CUDA synchronisation around each call; ratios are against eager_fp32 of the sa
 from __future__ import annotations
 
 import json
+import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -294,7 +296,7 @@ def compile_in_child(script: Path, sizes: list[tuple[int, int]], variant: str, d
         output, _ = proc.communicate(timeout=budget_s)
         status = "done" if proc.returncode == 0 else f"failed (exit {proc.returncode})"
     except subprocess.TimeoutExpired:
-        proc.kill()
+        os.killpg(proc.pid, signal.SIGKILL)  # its own group: the compiler's workers too
         output, _ = proc.communicate()
         status = f"timed out after {budget_s:.0f} s (did not start fast enough)"
     res = json.loads(result_file.read_text()) if result_file.is_file() else {}
