@@ -26,7 +26,9 @@ present, else the stand-in of device_kit/yaml_compat.py.
 from __future__ import annotations
 
 import os
+import time
 
+STARTED = time.monotonic()  # the budget counts from here, imports included
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # numpy's BLAS: one thread in each
     os.environ.setdefault(_var, "1")  # of the many render workers (and the main process)
@@ -34,7 +36,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # numpy's BLAS: one th
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -121,7 +122,7 @@ class Run:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.deadline = Deadline(args.minutes)
+        self.deadline = Deadline(args.minutes, STARTED)
         self.out = OutDir(args.out)
         self.device = torch.device(args.device)
         self.work = Path(tempfile.mkdtemp(prefix="device_run_"))

@@ -30,8 +30,8 @@ SNAPSHOT_FILES = ("model_fp16.pt", "config.yaml", "metrics.jsonl", "train.log")
 class Deadline:
     """Seconds since the start and left until `minutes` have passed."""
 
-    def __init__(self, minutes: float) -> None:
-        self.start = time.monotonic()
+    def __init__(self, minutes: float, start: float | None = None) -> None:
+        self.start = time.monotonic() if start is None else float(start)
         self.total = float(minutes) * 60.0
 
     def elapsed(self) -> float:
