@@ -83,7 +83,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--out", type=Path, help="output folder ($OUT on the device)")
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--minutes", type=float, default=8.0, help="whole-run budget")
