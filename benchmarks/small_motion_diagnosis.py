@@ -161,14 +161,16 @@ class ProbedModel:
 
 
 # --------------------------------------------------------------------------- benchmark
-def read_pair(layout: FlowBenchmarkLayout, pid: str):
-    """(img1, img2 RGB uint8, lab1, lab2 trainIds or all-ignore, gt, mask of scored px)."""
+def read_pair(layout: FlowBenchmarkLayout, pid: str, grey: bool = False):
+    """(img1, img2 RGB uint8, lab1, lab2 trainIds or all-ignore, gt, mask of scored px);
+    `grey`: the frames as grey images (replicated to three channels), as a grey camera's."""
     imgs = []
     for frame in (10, 11):
-        arr = cv2.imread(str(layout.image_path(pid, frame)), cv2.IMREAD_COLOR)
+        arr = cv2.imread(str(layout.image_path(pid, frame)),
+                         cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
         if arr is None:
             raise SystemExit(f"error: cannot read frame {frame} of pair {pid}")
-        imgs.append(arr[..., ::-1].copy())
+        imgs.append(np.repeat(arr[..., None], 3, axis=2) if grey else arr[..., ::-1].copy())
     labs = []
     for frame in (10, 11):
         path = layout.semantic_path(pid, frame)
@@ -234,6 +236,49 @@ def training_shares(config_path: str, samples: int) -> dict[str, float]:
     return magnitude_shares(np.concatenate(mags))
 
 
+def known_motion_pairs(frame: np.ndarray):
+    """(name, frame 2, exact flow) for real `frame` moved by known motions (no occlusion
+    but at the border): sub-pixel to 8 px shifts and a 1 % zoom about the centre (the
+    expanding field of a car driving ahead). Frame 2 is frame 1 resampled (bicubic)."""
+    h, w = frame.shape[:2]
+    out = []
+    for dx in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        m = np.float32([[1, 0, dx], [0, 1, 0.4 * dx]])
+        out.append((f"shift {dx:g},{0.4 * dx:g}", m))
+    zoom = 1.01
+    out.append(("zoom 1 %", np.float32([[zoom, 0, (1 - zoom) * (w - 1) / 2],
+                                        [0, zoom, (1 - zoom) * (h - 1) / 2]])))
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    for name, m in out:
+        img2 = cv2.warpAffine(frame, m, (w, h), flags=cv2.INTER_CUBIC,
+                              borderMode=cv2.BORDER_REFLECT)
+        fx = m[0, 0] * xs + m[0, 1] * ys + m[0, 2] - xs
+        fy = m[1, 0] * xs + m[1, 1] * ys + m[1, 2] - ys
+        yield name, img2, np.stack((fx, fy), axis=-1)
+
+
+def known_motion_test(probe: ProbedModel, frames: list[Path], size, dis) -> dict:
+    """EPE of the network and DIS medium on real frames moved by known motions (pixels
+    more than 16 px from the border), averaged over the frames."""
+    rows: dict[str, dict[str, list[float]]] = {}
+    for path in frames:
+        arr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if arr is None:
+            raise SystemExit(f"error: cannot read {path}")
+        img1 = arr[..., ::-1].copy()
+        blank = np.full(img1.shape[:2], 255, np.uint8)
+        inner = np.zeros(img1.shape[:2], bool)
+        inner[16:-16, 16:-16] = True
+        for name, img2, gt in known_motion_pairs(img1):
+            net = to_native(probe.run(img1, img2, blank, blank, size), img1.shape[:2])
+            g1, g2 = (cv2.cvtColor(i, cv2.COLOR_RGB2GRAY) for i in (img1, img2))
+            d = dis.calc(g1, g2, None)
+            row = rows.setdefault(name, {"network": [], "dis_medium": []})
+            for key, pred in (("network", net), ("dis_medium", d)):
+                row[key].append(float(np.linalg.norm(pred - gt, axis=-1)[inner].mean()))
+    return {name: {k: float(np.mean(v)) for k, v in r.items()} for name, r in rows.items()}
+
+
 def markdown(report: dict) -> str:
     lines = []
     for bench, res in report["benchmarks"].items():
@@ -250,6 +295,12 @@ def markdown(report: dict) -> str:
                 c = res["bands"][m].get(band)
                 cells.append(f"{c['EPE']:.2f} / {c['Fl']:.1f}" if c else "-")
             lines.append(f"| {band} | {first['share']:.1f} | " + " | ".join(cells) + " |")
+    if report.get("known_motion"):
+        lines.append("\n### Real frames moved by known motions (EPE px, no label maps)\n")
+        lines.append("| motion (px) | network | DIS medium |")
+        lines.append("|---|---|---|")
+        for name, r in report["known_motion"].items():
+            lines.append(f"| {name} | {r['network']:.3f} | {r['dis_medium']:.3f} |")
     lines.append("\n### |gt| shares per band, network-input pixels (%)\n")
     lines.append("| source | " + " | ".join(BAND_NAMES) + " |")
     lines.append("|---|" + "---|" * len(BAND_NAMES))
@@ -275,6 +326,10 @@ def main() -> int:
     p.add_argument("--large", type=parse_size, default=(384, 1216))
     p.add_argument("--no-large", action="store_true")
     p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--grey", action="store_true",
+                   help="feed the frames as grey images (a colour benchmark seen by a grey camera)")
+    p.add_argument("--known-motion", nargs="+", type=Path, default=[], metavar="FRAME",
+                   help="real frames to move by known shifts and a zoom (see known_motion_pairs)")
     p.add_argument("--train-config", default=None)
     p.add_argument("--train-samples", type=int, default=200)
     p.add_argument("--threads", type=int, default=2)
@@ -283,7 +338,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     probe = ProbedModel(args.checkpoint)
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    report = {"checkpoint": args.checkpoint or "bundled", "size": args.size,
+    report = {"checkpoint": args.checkpoint or "bundled", "size": args.size, "grey": args.grey,
               "large": None if args.no_large else args.large, "benchmarks": {}, "shares": {}}
     benches = [(b.name, FlowBenchmarkLayout(b)) for b in args.bench]
     benches += [(f"{k.parent.name}/{k.name}", FlowBenchmarkLayout.kitti(k)) for k in args.kitti]
@@ -294,13 +349,15 @@ def main() -> int:
         mags = []
         ids = layout.pair_ids()[: args.limit]
         for pid in ids:
-            mags.append(diagnose_pair(probe, stats, read_pair(layout, pid), args.size,
+            mags.append(diagnose_pair(probe, stats, read_pair(layout, pid, args.grey), args.size,
                                       None if args.no_large else args.large, dis))
         report["benchmarks"][name] = {"pairs": len(ids),
                                       "bands": {k: s.table() if s.n.sum() else {}
                                                 for k, s in stats.items()}}
         report["shares"][name] = magnitude_shares(np.concatenate(mags))
         print(f"{name}: {len(ids)} pairs in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    if args.known_motion:
+        report["known_motion"] = known_motion_test(probe, args.known_motion, args.size, dis)
     if args.train_config:
         report["shares"]["training stream"] = training_shares(args.train_config,
                                                               args.train_samples)

@@ -23,6 +23,7 @@ from training.augment import ARConfig
 from training.losses import DISTILL_REGIONS, PWC_LEVEL_WEIGHTS
 from training.pair_augment import FramePhotometrics
 from training.semantic_aug import SemAugConfig
+from training.small_motion_pairs import SmallMotion
 
 
 def _dataclass_defaults(cls: type, skip: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -56,6 +57,8 @@ DEFAULTS: dict[str, Any] = {
         "scale": [1.0, 1.0],
         "blank_semantics": 0.0,    # fraction of pairs trained with all-ignore label maps
         "photometric": _dataclass_defaults(FramePhotometrics),
+        # share of pairs whose frame 2 is frame 1 under a small known motion (docs/training.md)
+        "small_motion": _dataclass_defaults(SmallMotion),
     },
     "optim": {
         "iters": 200000,

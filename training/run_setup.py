@@ -12,6 +12,7 @@ from semarflow_core.errors import InputError
 from semarflow_core.model import ModelConfig
 from training.config import section_kwargs
 from training.pair_augment import FramePhotometrics
+from training.small_motion_pairs import SmallMotion
 from training.train_stream import StreamAugment
 
 
@@ -75,6 +76,7 @@ def stream_augment(data: dict[str, Any], flow_gt: bool) -> StreamAugment:
         scale=(float(data["scale"][0]), float(data["scale"][1])),
         blank_semantics=float(data["blank_semantics"]),
         photometric=FramePhotometrics(**section_kwargs(data["photometric"], FramePhotometrics)),
+        small_motion=SmallMotion(**section_kwargs(data["small_motion"], SmallMotion)),
         flow_gt=flow_gt)
 
 

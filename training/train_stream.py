@@ -17,6 +17,7 @@ from training.pair_augment import (
     scale_and_crop,
     swap_frames,
 )
+from training.small_motion_pairs import SmallMotion, small_motion_pair
 
 PAIR_KEYS = ("img1", "img2", "sem1", "sem2")
 
@@ -38,6 +39,7 @@ class StreamAugment:
     scale: tuple[float, float] = (1.0, 1.0)
     blank_semantics: float = 0.0
     photometric: FramePhotometrics = field(default_factory=FramePhotometrics)
+    small_motion: SmallMotion = field(default_factory=SmallMotion)
     flow_gt: bool = False
 
 
@@ -85,6 +87,10 @@ class TrainView(Dataset):
             item = swap_frames(item)
         if a.crop is not None or a.scale != (1.0, 1.0):
             item = scale_and_crop(item, a.crop, a.scale, rng)
+        if a.small_motion.enabled:  # its own generator: the pair's other draws stay as they were
+            sm_rng = np.random.default_rng([self.seed, int(n), 13])
+            if sm_rng.random() < a.small_motion.fraction:
+                item = small_motion_pair(item, a.small_motion, sm_rng)
         if a.photometric.enabled:
             item["img1"], item["img2"] = photometric_pair(item["img1"], item["img2"],
                                                           a.photometric, rng)
