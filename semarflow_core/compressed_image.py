@@ -78,8 +78,39 @@ def _payload(msg: Any, what: str) -> tuple[np.ndarray, str, str]:
     return buf, codec, fmt
 
 
+def _check_header_size(buf: np.ndarray, codec: str, what: str) -> None:
+    """Refuse data whose header claims more pixels than `image_io.MAX_IMAGE_PIXELS`,
+    before decoding it (a few bytes can claim gigabytes; docs/data_safety.md)."""
+    import io
+
+    from PIL import Image
+
+    from semarflow_core.image_io import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+
+    try:
+        with Image.open(io.BytesIO(buf.tobytes())) as im:
+            w, h = im.size
+    except Image.DecompressionBombError:
+        raise InputError(f"{what}: {codec.upper()} header claims more than "
+                         f"{MAX_IMAGE_PIXELS // 1_000_000} megapixels (the limit); "
+                         "not decoded") from None
+    except Exception:  # Pillow cannot parse the header: OpenCV's decode will say so
+        return
+    if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise InputError(f"{what}: {codec.upper()} header claims {w} x {h} pixels, more than "
+                         f"the limit of {MAX_IMAGE_PIXELS // 1_000_000} megapixels; not decoded")
+
+
 def _decode(buf: np.ndarray, codec: str, fmt: str, what: str) -> np.ndarray:
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Pillow's DecompressionBombWarning
+        _check_header_size(buf, codec, what)
+    try:
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        img = None
     if img is None or img.size == 0:
         raise InputError(
             f"{what}: cannot decode {buf.size} bytes of {codec.upper()} (format {fmt!r}; "

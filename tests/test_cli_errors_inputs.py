@@ -283,3 +283,14 @@ def test_multi_line_errors_are_joined_into_one(capfd, monkeypatch):
 
     monkeypatch.setattr(eval_cmd, "run", fail)
     refused(capfd, ["eval", "a", "b"], "first line; second line")
+
+
+def test_compressed_image_bombs_in_bags_are_dropped_not_decoded(r):
+    from semarflow_core.compressed_image import to_labels, to_rgb
+
+    for side in (100_000, 8000):
+        path = bomb_png(r / f"bomb{side}.png", side=side)
+        msg = SimpleNamespace(format="png", data=np.frombuffer(path.read_bytes(), np.uint8))
+        for fn in (to_rgb, to_labels):
+            with pytest.raises(InputError, match="megapixels"):
+                fn(msg)
