@@ -153,7 +153,10 @@ BAD_SETS = [("optim.lr.0.lr=.nan", "optim.lr.0.lr"), ("optim.lr.0.lr=-1", "optim
             ("optim.lr.1.pct_start=1.5", "optim.lr.1.pct_start"),
             ("optim.lr.0.max_lr=1", "optim.lr.0.max_lr"), ("ar.weight=-1", "ar.weight"),
             ("optim.betas=[0.9,1.5]", "optim.betas"),
-            ("data.stages.0.dataset.stride=.inf", "data.stages.0.dataset.stride")]
+            ("data.stages.0.dataset.stride=.inf", "data.stages.0.dataset.stride"),
+            ("ar.zoom=[1.4,1.0]", "ar.zoom"), ("ar.blur_prob=1.5", "ar.blur_prob"),
+            ("sem_aug.scale_range=[0.8]", "sem_aug.scale_range"),
+            ("ar.rotate=-1", "ar.rotate"), ("sem_aug.cache_size=0", "sem_aug.cache_size")]
 
 
 @pytest.mark.parametrize("bad,key", BAD_SETS)

@@ -10,6 +10,8 @@ one line naming its key before anything is created or trained, instead of a PyTo
   the keys of their type; a `constant` phase has `lr` > 0, a `onecycle` phase
   `max_lr` > 0, `pct_start` in (0, 1), `div_factor` and `final_div_factor` > 0;
 - `data.stages` start at integers >= 0 in increasing order;
+- no setting takes a negative number; fractions and probabilities are at most 1; lists of
+  numbers keep the length of their default, and `[lo, hi]` ranges have lo <= hi;
 - loss weights, learning-rate settings and iteration counts are in range (`_RANGES`).
 """
 
@@ -44,9 +46,22 @@ _RANGES: dict[str, tuple[float | None, float | None, bool]] = {
 }
 
 
+# [lo, hi] ranges: lo <= hi; probabilities and shares: <= 1; positive: > 0
+_RANGE_LISTS = {"data.scale", "ar.blur_sigma", "ar.zoom", "ar.zoom_between",
+                "sem_aug.scale_range", "sem_aug.vehicle_width", "sem_aug.vehicle_height"}
+_POSITIVE = {"data.scale", "ar.zoom", "ar.zoom_between", "sem_aug.scale_range",
+             "sem_aug.reference_size", "sem_aug.cache_size", "sem_aug.pole_window",
+             "optim.eps"}
+_FRACTION_SUFFIXES = ("_p", "_prob", "fraction", "_fill", "blank_semantics",
+                      "small_motion.static")
+
+
 def validate_values(cfg: dict[str, Any]) -> None:
     """Raise InputError (with the key) for a value the trainer cannot use."""
+    from training.config import DEFAULTS
+
     _check_finite(cfg, "")
+    _check_against_defaults(cfg, DEFAULTS, "")
     _check_lr(cfg["optim"]["lr"])
     _check_stages(cfg["data"]["stages"])
     for key, (lo, hi, lo_incl) in _RANGES.items():
@@ -64,6 +79,35 @@ def validate_values(cfg: dict[str, Any]) -> None:
     if len(cfg["loss"]["level_weights"]) != 5:
         raise InputError("config key 'loss.level_weights' needs 5 weights (finest first), got "
                          f"{cfg['loss']['level_weights']!r}")
+
+
+def _check_against_defaults(cfg: dict[str, Any], ref: dict[str, Any], prefix: str) -> None:
+    """Every number whose default is a number is >= 0 (no setting takes a negative
+    value), a fraction <= 1, a positive setting > 0; a list of numbers keeps the length of
+    its default and a [lo, hi] range has lo <= hi."""
+    for key, value in cfg.items():
+        where = f"{prefix}.{key}" if prefix else key
+        default = ref.get(key)
+        if isinstance(default, dict) and isinstance(value, dict):
+            _check_against_defaults(value, default, where)
+        elif _is_number(default) and _is_number(value):
+            _check_number(where, value)
+        elif (isinstance(default, list) and default and all(map(_is_number, default))
+              and isinstance(value, list)):
+            if len(value) != len(default):
+                raise InputError(f"config key {where!r} needs {len(default)} numbers "
+                                 f"(like {default!r}), got {value!r}")
+            for i, v in enumerate(value):
+                _check_number(f"{where}.{i}", v, positive=where in _POSITIVE)
+            if where in _RANGE_LISTS and value[0] > value[1]:
+                raise InputError(f"config key {where!r} is a range [lo, hi] with lo <= hi, "
+                                 f"got {value!r}")
+
+
+def _check_number(where: str, value: Any, positive: bool | None = None) -> None:
+    positive = where in _POSITIVE if positive is None else positive
+    _check_range(where, value, 0.0, 1.0 if where.endswith(_FRACTION_SUFFIXES) else None,
+                 not positive)
 
 
 def _get(cfg: dict[str, Any], key: str) -> Any:
