@@ -35,6 +35,8 @@ NODE_NAME = "flow_node"  # the same node name: remappings and parameter files ca
 PROG = "flow_lifecycle_node"
 USAGE = (NODE_USAGE.replace("usage: flow_node", f"usage: {PROG}", 1)
          .replace("SemARFlow ROS 2 node:", "SemARFlow ROS 2 managed (lifecycle) node:", 1)
+         .replace("`flow_lifecycle_node` is the same node as a managed (lifecycle) node.",
+                  "`flow_node` is the same node, unmanaged (active from the start).", 1)
          .replace("\n  flow_node ", f"\n  {PROG} ")
          + "\nlifecycle: configure loads the model, activate starts the topics, deactivate "
            "stops them,\ncleanup releases the model (docs/node.md).\n")

@@ -46,7 +46,7 @@ ROS_OWN_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every
 # (docs/results.md, "Semantic input of the bundled model"): all-ignore maps against the
 # true maps. The start-up warning of `semantic_source:=none` quotes it.
 BLANK_MAP_COST = ("on synth-val the bundled model's EPE rises from 9.00 to 11.82 px "
-                  "(+31 %) and Fl-all from 32.74 to 36.85 % with blank maps")
+                  "(+31 %) and Fl-all by 4.11 points to 36.85 % with blank maps")
 
 
 class NodeConfigError(SemarflowError):
@@ -204,10 +204,14 @@ class FlowRuntime(FlowIO):
             self.pub_boundary = self._publisher(Image, "motion_boundary", pub_qos)
             self.pub_occlusion = self._publisher(Image, "occlusion", pub_qos)
             self.pub_diag = self._publisher(DiagnosticArray, "/diagnostics", 10)
+            # the label-map subscription first: the executor serves ready subscriptions in
+            # creation order, so a frame's map is handled before its image (which the
+            # semantic fallback would otherwise bridge when the map stream just resumed)
+            sem = (self._subscribe("semantic", self._on_semantic, sub_qos)
+                   if self.subscribes_semantic else None)
             self.input_topics = {"image": self._subscribe("image", self._on_image, sub_qos)}
-            if self.subscribes_semantic:
-                self.input_topics["semantic"] = self._subscribe(
-                    "semantic", self._on_semantic, sub_qos)
+            if sem is not None:
+                self.input_topics["semantic"] = sem
         except InvalidTopicNameException as exc:
             self._destroy_entities()
             raise NodeConfigError(f"invalid topic name: {exc}") from None

@@ -43,7 +43,7 @@ def env(tmp_path_factory):
         "-p", "semantic_source:=none"])
     bridge = start_node(domain, tmp / "bridge.log", [
         "-r", "__ns:=/bridge", "-p", f"checkpoint:={ck}", *NET,
-        "-p", "semantic_fallback:=blank", "-p", "semantic_timeout:=0.5"])
+        "-p", "semantic_fallback:=blank", "-p", "semantic_timeout:=1.0"])
     h = Harness(domain, ["/camonly", "/bridge"])
     est = FlowEstimator(ck, "cpu", "fp32", (64, 128), engine="torch", threads=1)
     try:
@@ -74,8 +74,9 @@ def test_camera_only_publishes_flow_from_images_alone(env):
     subs = dict(h.node.get_subscriber_names_and_types_by_node("flow_node", "/camonly"))
     assert "/camonly/image" in subs and "/camonly/semantic" not in subs
     t0 = 7_000_000_000
-    frames = [send(h, "/camonly", k, t0 + k * 100_000_000, labels=False) for k in range(3)]
-    for k in (1, 2):
+    frames = [send(h, "/camonly", 0, t0, labels=False)]
+    for k in (1, 2):  # paced: a pair still waiting when the next is ready would be dropped
+        frames.append(send(h, "/camonly", k, t0 + k * 100_000_000, labels=False))
         msg = h.output("/camonly/flow", t0 + k * 100_000_000, timeout=60)
         assert msg is not None, (env["tmp"] / "camonly.log").read_text()
         a, b = frames[k - 1][0], frames[k][0]
@@ -98,6 +99,11 @@ def test_stopped_semantic_stream_is_reported_and_bridged_with_blank_maps(env):
     h, est, log = env["h"], env["est"], env["tmp"] / "bridge.log"
     t = 20_000_000_000
     frames = {}
+    # no map came since the node started, so its first image would be bridged: a map
+    # alone first (the semantic stream is up before the camera frames)
+    h.publish("/bridge/semantic", make_msg(mono8_to_fields(scene(0)[1]), t))
+    assert h.status("/bridge/flow_node", timeout=30,
+                    until=lambda r: int(r[2]["semantics_in"]) >= 1), log.read_text()
     for k in range(2):  # with maps: normal pairs
         t += 100_000_000
         frames[t] = send(h, "/bridge", k, t, labels=True)
@@ -154,3 +160,19 @@ def test_stopped_semantic_stream_is_reported_and_bridged_with_blank_maps(env):
     assert "label maps are back" in log.read_text()
     for p in env["procs"]:
         assert p.poll() is None
+
+
+def test_camera_only_warning_quotes_the_bundled_models_measurement():
+    """The start-up warning's figures are docs/results.md's newest blank-map measurement
+    of the bundled model (this fails when a new model's row lands there first)."""
+    import re
+    from pathlib import Path
+
+    from semarflow_ros.node_runtime import BLANK_MAP_COST
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "results.md").read_text()
+    section = text.split("## Semantic input of the bundled model", 1)[1].split("\n## ")[0]
+    numbers = re.findall(r"[0-9]+\.[0-9]+|[0-9]+ %", BLANK_MAP_COST)
+    assert len(numbers) == 5, BLANK_MAP_COST
+    for number in numbers:
+        assert number in section, (number, section)
