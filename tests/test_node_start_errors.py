@@ -26,13 +26,15 @@ PROGRAMS = {
     "flow_node": ["-m", "semarflow_ros.flow_node"],
     "semarflow node": ["-m", "semarflow_ros.cli", "node"],
     "flow_lifecycle_node": ["-m", "semarflow_ros.flow_lifecycle_node"],
+    "semarflow node --lifecycle": ["-m", "semarflow_ros.cli", "node", "--lifecycle"],
 }
 # every case through flow_node; the other entry points share its start-up code, so a few
 # of each kind (the lifecycle node checks values such as semantic_source at configure)
 RUNS = [("flow_node", c) for c in CASES] + [
     ("semarflow node", c) for c in ("empty boundary_classes", "trailing -p", "bad remap")] + [
     ("flow_lifecycle_node", c) for c in ("empty boundary_classes", "malformed params file",
-                                         "trailing -p", "wrong type")]
+                                         "trailing -p", "wrong type")] + [
+    ("semarflow node --lifecycle", c) for c in ("empty boundary_classes", "bad remap")]
 
 
 @pytest.mark.parametrize(("program", "case"), RUNS)
@@ -44,7 +46,7 @@ def test_bad_start_is_one_line_and_exit_2(tmp_path, program, case):
         [sys.executable, *PROGRAMS[program], "--ros-args", "-p", "device:=cpu", *args],
         capture_output=True, text=True, timeout=120, cwd=REPO,
         env=ros_env(pick_domain_id()))
-    prog = "flow_lifecycle_node" if program == "flow_lifecycle_node" else "flow_node"
+    prog = "flow_lifecycle_node" if "lifecycle" in program else "flow_node"
     assert proc.returncode == 2, f"rc {proc.returncode}\n{proc.stdout}{proc.stderr}"
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
