@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from semarflow_core import labels as labels_mod
+from semarflow_core.bundled_model import BUNDLED_CHECKPOINT, check_bundled
 from semarflow_core.checkpoint import Checkpoint, load_checkpoint
 from semarflow_core.engines import (
     DEVICES,
@@ -28,7 +29,7 @@ from semarflow_core.engines import (
     resolve_precision,
 )
 from semarflow_core.engines.torch_engine import DTYPES, prepare_for_inference
-from semarflow_core.errors import CheckpointError, InputError
+from semarflow_core.errors import InputError
 from semarflow_core.flow_resize import resize_flow
 from semarflow_core.labels import LABEL_FORMATS
 from semarflow_core.model import SIZE_MULTIPLE, SemARFlow, one_hot_labels
@@ -37,7 +38,7 @@ from semarflow_core.refine import check_refine, network_scale, refine_flows
 __all__ = ["DEFAULT_CHECKPOINT", "DEVICES", "ENGINES", "LABEL_FORMATS", "PRECISIONS",
            "FlowEstimator", "FlowResult", "prepare_for_inference"]
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "semarflow_synth.pt"
+DEFAULT_CHECKPOINT = BUNDLED_CHECKPOINT
 
 
 @dataclass
@@ -120,12 +121,7 @@ class FlowEstimator:
                              f"got {label_format!r}")
         self.label_format = label_format
         if checkpoint is None:
-            if not DEFAULT_CHECKPOINT.exists():
-                raise CheckpointError(
-                    f"the default checkpoint {DEFAULT_CHECKPOINT} is not installed; pass a "
-                    "checkpoint explicitly (train one with `semarflow train` or convert a "
-                    "released one with `semarflow import-official`)")
-            checkpoint = DEFAULT_CHECKPOINT
+            checkpoint = check_bundled(DEFAULT_CHECKPOINT)
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         self.checkpoint = ckpt
         self.input_size = input_size or recommended_input_size(ckpt)

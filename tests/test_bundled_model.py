@@ -1,5 +1,7 @@
 """The bundled default model: present, loads safely, and says where it came from."""
 
+from pathlib import Path
+
 import numpy as np
 
 from semarflow_core.checkpoint import load_checkpoint
@@ -62,3 +64,40 @@ def test_bundled_model_estimates_real_motion_on_unseen_scenes():
     mean = {k: float(np.mean(v)) for k, v in epe.items()}
     assert mean["model"] < 0.85 * mean["zero"], mean
     assert mean["wrong_semantics"] > 1.15 * mean["model"], mean
+
+
+def test_the_shipped_file_has_the_recorded_sha256():
+    from semarflow_core.bundled_model import BUNDLED_SHA256, check_bundled, sha256_of
+
+    assert sha256_of(DEFAULT_CHECKPOINT) == BUNDLED_SHA256
+    assert check_bundled(DEFAULT_CHECKPOINT) == DEFAULT_CHECKPOINT
+
+
+def test_a_damaged_bundled_model_is_refused_in_one_clear_line(tmp_path, monkeypatch):
+    import pytest
+
+    import semarflow_core.estimator as est_mod
+    from semarflow_core.errors import CheckpointError
+
+    damaged = tmp_path / "semarflow_synth.pt"
+    data = bytearray(DEFAULT_CHECKPOINT.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte: still a loadable zip, other weights
+    damaged.write_bytes(bytes(data))
+    monkeypatch.setattr(est_mod, "DEFAULT_CHECKPOINT", damaged)
+    with pytest.raises(CheckpointError, match=r"damaged or was replaced .*git checkout"):
+        FlowEstimator(device="cpu", engine="torch")
+
+
+def test_record_sha256_rewrites_only_the_hash_line(tmp_path):
+    import pytest
+
+    import semarflow_core.bundled_model as bm
+
+    module = tmp_path / "bundled_model.py"
+    module.write_text(Path(bm.__file__).read_text())
+    bm.record_sha256("0" * 64, module)
+    text = module.read_text()
+    assert f'BUNDLED_SHA256 = "{"0" * 64}"' in text
+    assert text.replace("0" * 64, bm.BUNDLED_SHA256) == Path(bm.__file__).read_text()
+    with pytest.raises(ValueError):
+        bm.record_sha256("not-a-hash", module)

@@ -79,3 +79,22 @@ def test_a_replaced_start_checkpoint_is_refused_and_init_from_names_the_real_one
     save_checkpoint(start, bundled.config, bundled.state_dict,
                     {"phases": bundled.metadata["phases"][:-1]})
     assert _inherited_phases(run, start, (run.name,)) == bundled.metadata["phases"][:-1]
+
+
+def test_stored_weights_are_fp16_and_load_back_as_the_fp32_model(tmp_path):
+    import torch
+
+    from semarflow_core.checkpoint import save_checkpoint
+    from training.ship_model import stored_weights
+
+    ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
+    half = stored_weights(ckpt.state_dict)
+    assert all(v.dtype == torch.float16 for v in half.values() if v.is_floating_point())
+    assert stored_weights(ckpt.state_dict, fp32=True) is ckpt.state_dict
+    path = save_checkpoint(tmp_path / "m.pt", ckpt.config, half, ckpt.metadata)
+    model = load_checkpoint(path).build_model()
+    p = next(model.parameters())
+    assert p.dtype == torch.float32
+    ref = ckpt.build_model()
+    for (name, a), b in zip(model.state_dict().items(), ref.state_dict().values()):
+        assert torch.allclose(a, b.half().float()), name

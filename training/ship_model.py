@@ -4,13 +4,14 @@
         [--weights CKPT] [--init-from CKPT]
 
 Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` (or of ``--weights``, e.g.
-a mean of its checkpoints written by ``training.average_weights``) and writes them (fp32,
-our checkpoint format, atomically) to `semarflow_core/weights/semarflow_synth.pt` with
-metadata: the resolved recipe of every run (a run continued from another with
-``model.init`` is a phase of the same training, and the phases recorded in the checkpoint
-the first run started from come first), what each phase trained on (generator version,
-unsupervised / supervised), total iterations, the synthetic data seeds, and the
-`synth-val` metrics of the accuracy report
+a mean of its checkpoints written by ``training.average_weights``) and writes them (fp16
+unless ``--fp32``, our checkpoint format, atomically) to
+`semarflow_core/weights/semarflow_synth.pt`, whose sha256 it records in
+`semarflow_core/bundled_model.py` (checked at every load), with metadata: the resolved
+recipe of every run (a run continued from another with ``model.init`` is a phase of the
+same training, and the phases recorded in the checkpoint the first run started from come
+first), what each phase trained on (generator version, unsupervised / supervised), total
+iterations, the synthetic data seeds, and the `synth-val` metrics of the accuracy report
 (``benchmarks/accuracy_synth_val.py --out``).
 """
 
@@ -24,6 +25,7 @@ from typing import Any
 
 import yaml
 
+from semarflow_core.bundled_model import record_sha256, sha256_of
 from semarflow_core.checkpoint import load_checkpoint, save_checkpoint
 from semarflow_core.estimator import DEFAULT_CHECKPOINT
 
@@ -126,6 +128,14 @@ def _weights_text(phase: dict[str, Any]) -> str:
     return ""
 
 
+def stored_weights(state_dict: dict[str, Any], fp32: bool = False) -> dict[str, Any]:
+    """The weights as the bundled file stores them: floating tensors in fp16 (loading
+    casts them back to the model's fp32), or unchanged with `fp32`."""
+    if fp32:
+        return state_dict
+    return {k: v.half() if v.is_floating_point() else v for k, v in state_dict.items()}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+", help="run directories, in training order")
@@ -142,6 +152,9 @@ def main() -> int:
                              "replaced, e.g. `git show REV:semarflow_core/weights/"
                              "semarflow_synth.pt > start.pt`)")
     parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
+    parser.add_argument("--fp32", action="store_true",
+                        help="store the weights in fp32 (default fp16: half the size; the "
+                             "shipped accuracy checks move by < 0.02 px, docs/results.md)")
     parser.add_argument("--input-size", metavar="HxW",
                         help="network size FlowEstimator and the node use by default for this "
                              "model (default: the '@HxW' of --method, else the training size)")
@@ -173,7 +186,9 @@ def main() -> int:
         "synth_val_other_rows": {name: {k: v for k, v in row.items() if k in SUMMARY_KEYS}
                                  for name, row in rows.items() if name != method},
     }
-    save_checkpoint(args.out, last.config, last.state_dict, metadata)
+    save_checkpoint(args.out, last.config, stored_weights(last.state_dict, args.fp32), metadata)
+    if args.out.resolve() == DEFAULT_CHECKPOINT.resolve():
+        record_sha256(sha256_of(args.out))  # checked before every load of the default model
     print(f"wrote {args.out} ({args.out.stat().st_size / 2**20:.1f} MiB): "
           f"{metadata['iterations']} iterations, synth-val EPE "
           f"{rows[method]['EPE_all']:.2f} px, Fl {rows[method]['Fl_all']:.2f} %")

@@ -138,6 +138,7 @@ def _finished_iteration(run: Path) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     from bags.to_dataset import ConvertOptions
+    from semarflow_core.bundled_model import check_bundled
     from semarflow_core.errors import InputError, SemarflowError
     from semarflow_core.estimator import DEFAULT_CHECKPOINT
     from semarflow_ros.adapt_data import prepare
@@ -147,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--max-iters must be >= 0")
     if not 0.0 <= args.val_fraction < 1.0:
         raise InputError(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
-    ckpt = (args.checkpoint or DEFAULT_CHECKPOINT).resolve()
+    ckpt = (args.checkpoint or check_bundled(DEFAULT_CHECKPOINT)).resolve()
     if not ckpt.is_file():
         raise InputError(f"{ckpt}: checkpoint not found")
     if not args.config.is_file():

@@ -58,18 +58,13 @@ def compare_with_torch(model, onnx_path: Path, size: tuple[int, int], seed: int 
 def run(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".onnx":
         raise InputError(f"output must be a .onnx file, got {args.out}")
+    from semarflow_core.bundled_model import check_bundled
     from semarflow_core.checkpoint import load_checkpoint
-    from semarflow_core.errors import CheckpointError
     from semarflow_core.estimator import DEFAULT_CHECKPOINT, recommended_input_size
     from semarflow_core.fileutil import atomic_write, check_outputs, refuse_existing
     from semarflow_core.model.export import export_onnx
 
-    path = args.checkpoint
-    if path is None:
-        if not DEFAULT_CHECKPOINT.exists():
-            raise CheckpointError(f"the default checkpoint {DEFAULT_CHECKPOINT} is not "
-                                  "installed; pass --checkpoint")
-        path = DEFAULT_CHECKPOINT
+    path = args.checkpoint if args.checkpoint is not None else check_bundled(DEFAULT_CHECKPOINT)
     check_outputs([path], [args.out])
     refuse_existing([args.out], args.force)
     ckpt = load_checkpoint(path)
