@@ -34,6 +34,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # numpy's BLAS: one th
     os.environ.setdefault(_var, "1")  # of the many render workers (and the main process)
 
 import argparse  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -232,6 +233,8 @@ class Run:
         except Exception as exc:  # the state of the last finished step is still saved
             self.error(f"training at iteration {st.trainer.iteration}", exc)
         try:
+            if not st.consistent:  # a step failed part-way: its weights are not returned
+                raise RuntimeError("a step failed part-way; the last periodic save stands")
             if not st.validation or st.validation[-1]["iteration"] != st.trainer.iteration:
                 st.validate()
             st.note(f"# device_run: stopped at iteration {st.trainer.iteration} "
@@ -270,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         run.train()
     run.rep["status"] = "complete" if not run.rep["errors"] else "complete with errors"
     run.write_report()
+    shutil.rmtree(run.work, ignore_errors=True)  # the scratch run; the outputs are in --out
     log(f"done in {run.deadline.elapsed():.0f} s: {run.rep['status']}")
     return 0 if not run.rep["errors"] else 1
 

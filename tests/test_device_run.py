@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -221,3 +222,35 @@ def test_loader_plan_fits_the_shared_memory_batches_travel_through():
     assert stretch.loader_plan(opts, (192, 448), 4 * 5 * per_batch) == (5, 1)
     assert stretch.loader_plan(opts, (192, 448), 64 * 2**20) == (1, 1)  # docker's 64 MiB
     assert stretch.loader_plan(opts, (192, 448), per_batch)[0] == 0  # main process renders
+
+
+def test_a_step_that_fails_part_way_is_never_returned(tmp_path):
+    """A non-finite step ends the stretch; its weights are not saved over the last save."""
+    from benchmarks import device_run
+
+    out = tmp_path / "out"
+    args = device_run.parse_args(["--out", str(out), "--device", "cpu", "--minutes", "0.5",
+                                  "--tiny", "--no-inference", "--save-every", "1000"])
+    run = device_run.Run(args)
+    run.start_training()
+    st = run.stretch
+    real_step, calls = st.trainer.step, []
+
+    def step(batch):
+        logs = real_step(batch)
+        calls.append(1)
+        if len(calls) == 2:
+            logs["loss/total"] = float("nan")
+        return logs
+
+    st.trainer.step = step
+    try:
+        run.train()
+    finally:
+        shutil.rmtree(run.work, ignore_errors=True)
+    assert st.steps == 1 and not st.consistent
+    assert st.trainer.iteration == st.start_iteration + 1  # the failed step is not counted
+    assert "non-finite loss" in run.rep["errors"][0]
+    assert "failed part-way" in run.rep["errors"][1]
+    assert not (out / "checkpoint_fp16.pt").exists()  # no save yet, and none of that step
+    assert not (out / "snapshot").exists()

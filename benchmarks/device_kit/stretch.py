@@ -157,6 +157,7 @@ class Stretch:
         self.base_lr = copy.deepcopy(tr.cfg["optim"]["lr"])
         self.factor = lr_factor(opts["batch"], self.base_batch, opts["lr_rule"])
         self.steps, self.step_times, self.data_times = 0, [], []
+        self.consistent = True  # False after a step that failed part-way: never saved
         self.losses: list[tuple[int, float]] = []
         self.validation: list[dict[str, Any]] = []
         if tr.ema is not None and tr.ema.updates == 0:
@@ -186,15 +187,17 @@ class Stretch:
         ramp = min(1.0, (self.steps + 1) / max(1, self.opts["warmup_steps"]))
         tr.cfg["optim"]["lr"] = scaled_lr(self.base_lr, self.factor * ramp)
         t0 = time.perf_counter()
-        batch = next(self.loader)
+        batch = next(self.loader)  # a failure here leaves the trainer as it was
         t_data = time.perf_counter() - t0
+        self.consistent = False  # until the step has finished with finite values
         logs = tr.step(batch)
         logs["time/data"] = t_data
         logs["time/iteration"] = time.perf_counter() - t0
-        tr.iteration += self.per_step
-        self.steps += 1
         if not all(math.isfinite(v) for v in logs.values()):
             raise FloatingPointError(f"non-finite loss at iteration {tr.iteration}: {logs}")
+        tr.iteration += self.per_step
+        self.steps += 1
+        self.consistent = True
         self.step_times.append(logs["time/iteration"])
         self.data_times.append(t_data)
         self.losses.append((tr.iteration, logs["loss/total"]))
