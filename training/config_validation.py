@@ -7,8 +7,8 @@ one line naming its key before anything is created or trained, instead of a PyTo
 - no number anywhere in the config (dataset specs and `optim.lr` phases included) is
   NaN or infinite;
 - `optim.lr` is a non-empty list of phases with increasing integer `start`s and only
-  the keys of their type; a `constant` phase has `lr` > 0, a `onecycle` phase
-  `max_lr` > 0, `pct_start` in (0, 1), `div_factor` and `final_div_factor` > 0;
+  the keys of their type; a `constant` phase has `lr` >= 0, a `onecycle` phase
+  `max_lr` >= 0, `pct_start` in (0, 1), `div_factor` and `final_div_factor` > 0;
 - `data.stages` start at integers >= 0 in increasing order;
 - no setting takes a negative number; fractions and probabilities are at most 1; lists of
   numbers keep the length of their default, and `[lo, hi]` ranges have lo <= hi;
@@ -22,7 +22,7 @@ from typing import Any
 
 from semarflow_core.errors import InputError
 
-_ONECYCLE = {"max_lr": (0.0, None, False), "pct_start": (0.0, 1.0, False),
+_ONECYCLE = {"max_lr": (0.0, None, True), "pct_start": (0.0, 1.0, False),
              "div_factor": (0.0, None, False), "final_div_factor": (0.0, None, False)}
 
 _PHASE_KEYS = {"constant": {"start", "type", "lr"},
@@ -175,7 +175,7 @@ def _check_lr(phases: list[Any]) -> None:
         if ph.get("type") == "constant":
             if "lr" not in ph:
                 raise InputError(f"config key '{where}.lr' is missing (a constant phase)")
-            _check_range(f"{where}.lr", ph["lr"], 0.0, None, False)
+            _check_range(f"{where}.lr", ph["lr"], 0.0, None, True)
         elif ph.get("type") == "onecycle":
             if "max_lr" not in ph:
                 raise InputError(f"config key '{where}.max_lr' is missing (a onecycle phase)")
