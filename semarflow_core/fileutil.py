@@ -202,9 +202,12 @@ def replace_dir(target: PathLike, staged: PathLike, own: Iterable[str] = ()) -> 
     own names) are replaced; every other entry (a user's notes put into an output folder)
     is moved into the new folder unchanged. Returns the names kept, sorted. The old
     folder is first renamed to a hidden `.NAME.replaced-*` sibling (never removed as a
-    stale partial output), so a kill at any moment loses nothing of the user's.
+    stale partial output), so a kill at any moment loses nothing of the user's. A symlink
+    at `target` is replaced by the new folder; the folder it points to is not touched.
     """
     dst, src = Path(target), Path(staged)
+    if dst.is_symlink():  # the link is replaced; the folder it points to is left alone
+        dst.unlink()
     if not dst.exists():
         os.replace(src, dst)
         return []
