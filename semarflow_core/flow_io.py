@@ -87,7 +87,14 @@ def write_kitti_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None =
 
 def read_flo(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a Middlebury .flo file (magic 202021.25, int32 width, height, float32 u v)."""
+    from semarflow_core.image_io import MAX_IMAGE_PIXELS
+
     try:
+        if not Path(path).is_file():
+            raise FlowIOError(f"{path}: no such file")
+        if os.path.getsize(path) > 12 + 8 * MAX_IMAGE_PIXELS:  # before reading it whole
+            raise FlowIOError(f"{path}: {os.path.getsize(path):,} bytes is larger than a "
+                              f".flo of {MAX_IMAGE_PIXELS // 1_000_000} megapixels (the limit)")
         data = Path(path).read_bytes()
     except OSError as exc:
         raise FlowIOError(f"{path}: cannot read ({exc.strerror})") from None
