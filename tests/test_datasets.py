@@ -155,3 +155,29 @@ def test_train_view_is_a_pure_function_of_the_counter(tmp_path):
     assert [next(it) for _ in range(4)] == [14, 15, 18, 19]
     frame_img, _ = frame(np.zeros((80, 150, 3), np.uint8), 0)
     assert frame_img.shape == (64, 128, 3)
+
+
+def test_each_dataset_kind_lives_in_its_module_and_is_importable_from_datasets():
+    """training.datasets keeps every public name (configs, tools and tests import them
+    from there) and re-exports the very objects of the module each kind lives in."""
+    import training.dataset_mixtures as mixtures
+    import training.datasets as ds
+    import training.flow_gt_datasets as flow_gt
+    import training.pair_datasets as pairs
+    import training.synthetic_dataset as synthetic
+
+    homes = {pairs: ("PairDataset", "read_rgb", "read_labels", "to_item", "kitti_raw",
+                     "kitti_multiview", "cityscapes", "sequences", "EXCLUDED_FRAMES"),
+             synthetic: ("SyntheticPairs", "CAMERA_KEYS", "LIGHT_KEYS"),
+             flow_gt: ("FlowGTDataset", "kitti_flow", "benchmark"),
+             mixtures: ("ConcatPairs", "MixedPairs", "Unlabelled")}
+    for module, names in homes.items():
+        for name in names:
+            assert getattr(ds, name) is getattr(module, name), name
+            assert name in ds.__all__, name
+    assert ds.TRAIN_BUILDERS["sequences"] is pairs.sequences
+    assert ds.VAL_BUILDERS["benchmark"] is flow_gt.benchmark
+    path = Path(ds.__file__).parent
+    for module in ("datasets", "pair_datasets", "synthetic_dataset", "flow_gt_datasets",
+                   "dataset_mixtures"):
+        assert len((path / f"{module}.py").read_text().splitlines()) < 500, module

@@ -69,10 +69,13 @@ def test_generators_are_registered_by_number_in_one_place():
             gens.get(bad)
 
 
-def test_no_module_is_named_by_version():
-    names = [p.relative_to(SYNTH).as_posix() for p in SYNTH.rglob("*.py")]
+def test_no_module_is_named_by_version_or_over_500_lines():
+    files = sorted(SYNTH.rglob("*.py"))
+    names = [p.relative_to(SYNTH).as_posix() for p in files]
     assert "generators/camera_contrast.py" in names
     assert not [n for n in names if re.search(r"_v\d", n)], names
+    long = [n for n, p in zip(names, files) if len(p.read_text().splitlines()) > 500]
+    assert not long, long
 
 
 class _Unlit:
