@@ -2,9 +2,10 @@
 
 camera (`semarflow play` of the image topic) -> segmentation (`semarflow play` of the label
 maps) -> `flow_node` in a namespace with a parameter file: the graph must produce flow
-from a sample drive, stamped like its camera frames and better than zero flow against
-the drive's ground truth, and stop cleanly on SIGINT. The dry run (`--print`) of both
-launch files shows the parameters, remappings and Fast DDS profile as ROS users write them.
+from the demo's sample drive (half size), stamped like its camera frames and better than
+zero flow against the drive's ground truth, and stop cleanly on SIGINT. The dry run
+(`--print`) of both launch files shows the parameters, remappings and Fast DDS profile as
+ROS users write them.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from mcap_ros2.decoder import DecoderFactory
 from node_helpers import REPO, Harness, flow_of, pick_domain_id, ros_env, stamp_of
 
 from semarflow_ros import node_params
+from semarflow_ros.commands.demo import DEMO_GENERATOR, DEMO_SEED
 from semarflow_ros.synth_bag import write_synth_bag
 
 GRAPH = REPO / "launch" / "perception_graph.launch.py"
@@ -66,7 +68,9 @@ def test_dry_run_shows_parameters_remappings_and_profile():
 
 def test_graph_produces_flow_from_the_sample_drive(tmp_path):
     bag = tmp_path / "drive"
-    write_synth_bag(bag, 1_500_123, 8, (128, 416), noise=False, force=False, progress=None)
+    # the demo's sample drive (`semarflow demo`), at half size to keep the test short
+    write_synth_bag(bag, DEMO_SEED, 8, (128, 416), noise=True, force=False, progress=None,
+                    generator=DEMO_GENERATOR)
     params = dict(node_params.DEFAULTS, device="cpu", engine="torch", precision="fp32",
                   input_height=128, input_width=384)
     params_file = tmp_path / "params.yaml"
