@@ -38,8 +38,12 @@ def worker_pool(processes: int) -> Iterator[Pool]:
     """A `multiprocessing.Pool` of `processes` workers that die with this process.
 
     The pool is terminated (workers killed) when the block ends, normally or not, so use
-    it for work whose results are all collected inside the block (`imap`, `map`)."""
-    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    it for work whose results are all collected inside the block (`imap`, `map`).
+
+    Workers are spawned (a fresh interpreter), never forked: a fork copies the parent's
+    memory but not its threads, so a worker forked after OpenVINO or torch started their
+    thread pools can wait forever on a lock one of those threads held."""
+    ctx = multiprocessing.get_context("spawn")
     pool = ctx.Pool(processes, initializer=die_with_parent, initargs=(os.getpid(),))
     try:
         yield pool
