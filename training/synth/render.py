@@ -3,7 +3,9 @@
 A frame is rendered with one ray per pixel centre; pixels on an object or face boundary
 (where the primitive, face or class changes between neighbours) are re-rendered with 2 x 2
 sub-pixel rays and averaged. Surface interiors are anti-aliased by the footprint-filtered
-textures. Semantic maps are the classes of the pixel-centre rays.
+textures. Semantic maps are the classes of the pixel-centre rays. The scene's generator
+(training.synth.generators, by `Scene.version`) supplies the sky, the materials, the
+light model and the texture filter width; everything else here is the same for all.
 
 Ground truth (`flow_between`): the 3-D point seen at each pixel centre of frame 1 is moved
 with its object's rigid motion and projected into frame 2. `valid_occ` = every non-sky
