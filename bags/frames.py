@@ -1,13 +1,15 @@
-"""The synchronized frames of a bag, decoded and paired as the node does it.
+"""The synchronized frames of a bag, decoded and paired by the node's frame stream.
 
-`SyncedFrames` reads the camera (and semantic) topic of an open `BagReader` and yields
-`semarflow_core.pipeline.Frame`s (RGB, trainIds), used by `semarflow replay` and
-`semarflow bag2dataset`: messages decoded with `pipeline.decode_image` /
-`decode_labels` / `train_ids`, paired by header stamp with the node's
-`StampSynchronizer` settings, joined with `pipeline.join`. A message that cannot be used
-is skipped, counted in `skipped` under a reason that names the problem
-(`bags.topics.skip_reason`) and noted in the reader; at the end the synchronizer is
-flushed and images left without a semantic map are counted.
+`SyncedFrames` reads the camera (and semantic) topic of an open `BagReader`, used by
+`semarflow replay` and `semarflow bag2dataset`: messages are decoded with
+`pipeline.decode_image` / `decode_labels` / `train_ids` and handed to a
+`semarflow_core.frame_stream.FrameStream`, the object the node's callbacks feed, so a bag
+pairs exactly as the node would pair the same stream (sync tolerance, clock jumps, pair
+gate). It yields the stream's `frame` events: each synchronized `Frame` (RGB, trainIds)
+with the `FramePair` it closes or the break that stopped it. A message that cannot be
+used is skipped, counted in `skipped` under a reason that names the problem
+(`bags.topics.skip_reason`) and noted in the reader; at the end the stream is flushed
+and images left without a semantic map are counted.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from bags.reader import BagMessage, BagReader
 from bags.typesys import header_stamp_ns
 from semarflow_core import pipeline
 from semarflow_core.errors import InputError
-from semarflow_core.sync import StampSynchronizer
+from semarflow_core.frame_stream import OUT_OF_ORDER, FrameStream, StreamEvent, StreamSettings
 
 UNMATCHED = "image without matching semantic map"
 SIZE_MISMATCH = "semantic map size differs from image"
@@ -38,15 +40,15 @@ class BagStamp:
 
 
 class SyncedFrames:
-    """Iterate the synchronized frames of `image_topic` (+ `semantic_topic`; None: images
-    alone) of an open `reader`, oldest first.
+    """Iterate the `frame` events (`StreamEvent`) of `image_topic` (+ `semantic_topic`;
+    None: images alone) of an open `reader`, oldest first.
 
     `other_topics` maps further topics to a kind for skip reasons (e.g. ground truth:
     "ground-truth flow"); their decoded messages go to `on_other(topic, stamp_ns, msg)`,
     which may raise InputError to skip one. `read_all` reads every topic of the bag and
     `on_raw(message)` sees each message read, before it is used (copying a bag).
     `synced` counts the frames the synchronizer paired (including any refused by
-    `pipeline.join`); `sync` is the synchronizer (its counters).
+    `pipeline.join`); `stream` is the frame stream (`stream.sync`: its counters).
     """
 
     def __init__(
@@ -77,10 +79,13 @@ class SyncedFrames:
         self.read_all = read_all
         self.on_raw = on_raw
         self.start_ns, self.stop_ns = start_ns, stop_ns
-        self.sync = StampSynchronizer(sync_tolerance_s, queue_size,
-                                      require_semantic=semantic_topic is not None,
-                                      jump_reset_s=max_frame_gap_s)
-        self.synced = 0
+        self.stream = FrameStream(StreamSettings(sync_tolerance_s, queue_size, max_frame_gap_s,
+                                                 semantic=semantic_topic is not None))
+
+    @property
+    def synced(self) -> int:
+        """Frames the synchronizer paired (size mismatches included)."""
+        return self.stream.synced
 
     @property
     def topics(self) -> set[str]:
@@ -93,8 +98,8 @@ class SyncedFrames:
             return "image"
         return self.other_topics.get(topic, "semantic map")
 
-    def _add(self, topic: str, stamp: int, msg: Any, log_time_ns: int) -> list[Any]:
-        """Hand a decoded message to the synchronizer (or to `on_other`)."""
+    def _add(self, topic: str, stamp: int, msg: Any, log_time_ns: int) -> list[StreamEvent]:
+        """Hand a decoded message to the frame stream (or to `on_other`)."""
         if topic in self.other_topics:
             if self.on_other is not None:
                 self.on_other(topic, stamp, msg)
@@ -102,19 +107,21 @@ class SyncedFrames:
         if topic == self.image_topic:
             frame = pipeline.Frame(stamp, pipeline.decode_image(msg),
                                    header=BagStamp(str(msg.header.frame_id), log_time_ns))
-            return self.sync.add("image", stamp, frame)
+            return self.stream.add_image(frame)
         labels = pipeline.train_ids(pipeline.decode_labels(msg), self.semantic_format)
-        return self.sync.add("semantic", stamp, pipeline.LabelMap(labels))
+        return self.stream.add_labels(stamp, pipeline.LabelMap(labels))
 
-    def _joined(self, pairs: list[Any]) -> Iterator[pipeline.Frame]:
-        for pair in pairs:
-            self.synced += 1
-            try:
-                yield pipeline.join(pair)
-            except InputError:
+    def _frames(self, events: list[StreamEvent], topic: str) -> Iterator[StreamEvent]:
+        """The `frame` events; dropped messages counted in `skipped`."""
+        for event in events:
+            if not event.dropped:
+                yield event
+            elif event.kind == OUT_OF_ORDER:
+                self.skipped[f"out-of-order {topic} stamp"] += 1
+            else:
                 self.skipped[SIZE_MISMATCH] += 1
 
-    def __iter__(self) -> Iterator[pipeline.Frame]:
+    def __iter__(self) -> Iterator[StreamEvent]:
         wanted = self.topics
         for m in self.reader.messages(None if self.read_all else wanted, start_ns=self.start_ns,
                                       stop_ns=self.stop_ns, decode=False):
@@ -131,17 +138,13 @@ class SyncedFrames:
                 self.reader.note_skip(m.topic, f"{where}: cannot decode: {exc}")
                 continue
             try:
-                pairs = self._add(m.topic, stamp, msg, m.log_time_ns)
+                events = self._add(m.topic, stamp, msg, m.log_time_ns)
             except InputError as exc:
                 self.skipped[bag_topics.skip_reason(self._kind(m.topic), exc, self.skipped)] += 1
                 self.reader.note_skip(m.topic, f"{where}: {exc}")
                 continue
-            if self.sync.last_rejected:
-                self.skipped[f"out-of-order {m.topic} stamp"] += 1
-            yield from self._joined(pairs)
-        yield from self._joined(self.sync.flush())  # an image whose map came first waits
-        unmatched = self.sync.stats()["dropped_image"]
-        if self.semantic_topic is not None:
-            unmatched += self.sync.pending("image")
+            yield from self._frames(events, m.topic)
+        yield from self._frames(self.stream.flush(), self.image_topic)  # a map came first
+        unmatched = self.stream.unmatched_images()
         if unmatched:
             self.skipped[UNMATCHED] += unmatched

@@ -2,8 +2,8 @@
 
 `semarflow bag2dataset` writes one sequence per bag, and training pairs consecutive rows
 of a sequence. Where two consecutive synchronized frames could not form a pair for the
-node (`semarflow_core.pipeline.PairGate`: the stamps jump backwards or lie more than
-`max_frame_gap` apart, or the image size changes), a new sequence starts, named
+node (the break of a `semarflow_core.frame_stream` event: the stamps jump backwards or
+lie more than `max_frame_gap` apart, or the image size changes), a new sequence starts, named
 `<bag sequence>.part2`, `.part3`, ... (docs/bags.md; `_2` already names a second bag of
 the same name). A part with fewer than two kept frames is no training sequence: its
 frames are given back to the caller to delete, and its name is used by the next part.
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from semarflow_core.pipeline import Frame, PairGate
+from semarflow_core.sync import PairBreak
 
 Row = tuple[str, int]  # (frame name, header stamp ns), as in index.csv
 
@@ -26,13 +26,11 @@ def part_name(base: str, k: int) -> str:
 class SequenceSplitter:
     """Tracks the current part of a bag's sequence and its index rows."""
 
-    def __init__(self, base: str, max_frame_gap_s: float, skipped: Counter[str]) -> None:
+    def __init__(self, base: str, skipped: Counter[str]) -> None:
         self.base = base
-        self.max_frame_gap_s = max_frame_gap_s
         self.skipped = skipped
         self.done: list[tuple[str, list[Row]]] = []  # finished parts with >= 2 frames
         self.rows: list[Row] = []
-        self._gate = PairGate(max_frame_gap_s)
 
     @property
     def name(self) -> str:
@@ -40,11 +38,11 @@ class SequenceSplitter:
         k = len(self.done)
         return self.base if k == 0 else part_name(self.base, k + 1)
 
-    def next_frame(self, frame: Frame) -> list[Row] | None:
-        """Check a synchronized frame against the previous one. On a break the current
-        part ends and None is not returned: the list holds the rows of a part too short
-        to keep (the caller deletes their files; usually empty). None = same part."""
-        _, broken = self._gate.push(frame)
+    def next_frame(self, broken: PairBreak | None) -> list[Row] | None:
+        """The next synchronized frame, with the break that kept it from pairing with the
+        previous one (None: it pairs, or it is the first). On a break the current part
+        ends and None is not returned: the list holds the rows of a part too short to
+        keep (the caller deletes their files; usually empty). None = same part."""
         if broken is None:
             return None
         self.skipped[f"{broken.label} (new sequence, no frame lost)"] += 1

@@ -1,7 +1,7 @@
 """Convert bags into the sequence layout that training reads (`semarflow bag2dataset`).
 
 One bag -> one sequence: synchronized (image, semantic map) frames, decoded and paired by
-header stamp as the node does it (`bags.frames.SyncedFrames`), every `stride`-th kept; with
+header stamp by the node's frame stream (`bags.frames.SyncedFrames`), every `stride`-th kept; with
 `min_flow_px` a frame is dropped while the mean OpenCV DIS flow magnitude from the last
 kept frame stays below that many pixels (ego standing still gives no training signal).
 Images are written as RGB PNG, semantic maps as uint8 trainId PNG (converted from
@@ -223,7 +223,7 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
     skipped: Counter[str] = Counter()
     if layout.index_path(sequence).exists():  # finished by an earlier, interrupted run
         return _finished_result(layout, res)
-    split = SequenceSplitter(sequence, opts.max_frame_gap_s, skipped)
+    split = SequenceSplitter(sequence, skipped)
     static = StaticFilter() if opts.min_flow_px > 0 else None
     in_part = 0  # synchronized frames of the current part (for --stride)
 
@@ -234,8 +234,9 @@ def convert_bag(bag: str | Path, out_dir: str | Path, sequence: str,
                               semantic_format=opts.semantic_format,
                               sync_tolerance_s=opts.sync_tolerance_s, queue_size=60,
                               max_frame_gap_s=opts.max_frame_gap_s)
-        for frame in frames:
-            short = split.next_frame(frame)  # the node's pairing rule
+        for event in frames:
+            frame = event.frame
+            short = split.next_frame(event.broken)  # the node's pairing rule
             if short is not None:  # a new sequence starts here
                 _delete_frames(layout, split.name, short)
                 in_part = 0

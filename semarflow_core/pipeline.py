@@ -10,7 +10,9 @@ Every caller runs the same steps, in this order (docs/node.md):
    semantic map whose size differs from the image's;
 3. gate: `PairGate.push` pairs each synchronized frame with the previous one unless the
    stamps break (`semarflow_core.sync.pair_break`: a gap or a clock jump) or the
-   resolution changed (`frame_break`); the current frame starts the next pair either way;
+   resolution changed (`frame_break`); the current frame starts the next pair either way.
+   Steps 2 and 3 run in one `semarflow_core.frame_stream.FrameStream` per camera, which
+   also resets the gate when a clock jump resets the synchronizer;
 4. estimate: `process_pair` runs the estimator on the pair and returns `PairOutputs`:
    the flow, and the colour rendering, the semantics-gated motion boundaries and the
    occlusion mask (forward-backward check), each computed when first read, so a caller
@@ -125,6 +127,7 @@ class PairGate:
 
     def __init__(self, max_frame_gap_s: float) -> None:
         self._prev: Frame | None = None
+        self._why: PairBreak | None = None  # reported by the frame after a reset
         self.configure(max_frame_gap_s)
 
     def configure(self, max_frame_gap_s: float) -> None:
@@ -133,16 +136,21 @@ class PairGate:
             raise InputError(f"max_frame_gap must be > 0 s, got {max_frame_gap_s}")
         self.max_frame_gap_s = float(max_frame_gap_s)
 
-    def reset(self) -> None:
-        """Forget the previous frame (the next frame pairs with nothing)."""
+    def reset(self, why: PairBreak | None = None) -> None:
+        """Forget the previous frame: the next frame pairs with nothing. `why` (a clock
+        jump) is the break that frame reports, if there was a previous frame."""
+        if self._prev is not None:
+            self._why = why
         self._prev = None
 
     def push(self, cur: Frame) -> tuple[FramePair | None, PairBreak | None]:
         """(pair, None) when `cur` pairs with the previous frame; (None, None) for the
-        first frame; (None, why) on a break. `cur` is the previous frame from now on."""
+        first frame; (None, why) on a break or after `reset(why)`. `cur` is the previous
+        frame from now on."""
         prev, self._prev = self._prev, cur
         if prev is None:
-            return None, None
+            why, self._why = self._why, None
+            return None, why
         broken = frame_break(prev, cur, self.max_frame_gap_s)
         if broken is not None:
             return None, broken

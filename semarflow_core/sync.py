@@ -18,8 +18,9 @@ Rules (each stream is expected to be monotonic in its stamps):
   bag or simulation clock), so both buffers are cleared (`resets`) and it starts afresh.
 
 `pair_break` is the stamp rule deciding whether two consecutive synchronized frames may
-form a flow pair (through `semarflow_core.pipeline.PairGate`, in the node, `semarflow
-replay` and `semarflow bag2dataset`): not when the stamps go backwards (a clock jump: the
+form a flow pair (through `semarflow_core.pipeline.PairGate`, in the
+`semarflow_core.frame_stream.FrameStream` of the node, `semarflow replay` and `semarflow
+bag2dataset`): not when the stamps go backwards (a clock jump: the
 flow would be stamped in the past and computed from a frame far away) and not when they
 lie more than `max_frame_gap` apart.
 """
@@ -106,6 +107,7 @@ class StampSynchronizer:
         self.overflow = {t: 0 for t in TOPICS}
         self.out_of_order = {t: 0 for t in TOPICS}
         self.last_rejected: str | None = None
+        self.last_jump_ns = 0  # how far the stamps went back at the last reset
 
     # ------------------------------------------------------------------ public API
     def configure(self, tolerance_s: float, jump_reset_s: float | None = 1.0) -> None:
@@ -177,6 +179,7 @@ class StampSynchronizer:
             if self.jump_reset_ns is not None and last - stamp_ns > self.jump_reset_ns:
                 self.reset()
                 self.resets += 1
+                self.last_jump_ns = last - stamp_ns
             else:
                 self.out_of_order[topic] += 1
                 self.last_rejected = (

@@ -1,9 +1,12 @@
 """The flow node's data path: input callbacks, the inference worker, diagnostics.
 
 A mixin of `node_runtime.FlowRuntime` (which creates the topics these callbacks serve).
-The executor thread runs the callbacks (decode, validate, synchronize) and hands the
-newest frame pair to one inference worker; a pair still waiting when a newer one
-arrives is dropped and counted (latest wins), so queues stay bounded at any input rate.
+The executor thread runs the callbacks: they decode and validate each message and hand
+it to the node's `semarflow_core.frame_stream.FrameStream` (synchronizer, pair gate,
+clock jumps: the object `semarflow replay` and `semarflow bag2dataset` pair bags with),
+then act on its events (`_handle`). The newest frame pair goes to one inference worker;
+a pair still waiting when a newer one arrives is dropped and counted (latest wins), so
+queues stay bounded at any input rate.
 
 A model with semantic input whose label maps stop for `semantic_timeout` s while images
 arrive is reported (/diagnostics WARN, throttled warning); with `semantic_fallback:=blank`
@@ -24,7 +27,7 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from semarflow_core import image_msg, pipeline
 from semarflow_core.errors import InputError
-from semarflow_core.sync import SyncedPair
+from semarflow_core.frame_stream import StreamEvent
 from semarflow_ros import dds_profile
 from semarflow_ros.diagnostics import FIX_HINT
 
@@ -79,9 +82,9 @@ class FlowIO:
         frame = pipeline.Frame(stamp, rgb, header=msg.header, ready_s=time.perf_counter())
         if self._bridge_now():
             self.stats.count("blank_map_frames")
-            self._on_synced(SyncedPair(stamp, frame, None))  # no map: blank, ungated
+            self._handle(self.stream.add_without_map(frame))  # no map: blank, ungated
             return
-        self._add("image", stamp, frame)
+        self._handle(self.stream.add_image(frame))
 
     def semantic_silence_s(self, now: float | None = None) -> float:
         """Seconds since the last label map (or since the topics opened, if none came)."""
@@ -98,7 +101,7 @@ class FlowIO:
                 f"no label map for {self.semantic_silence_s():.1f} s: going on with blank "
                 "label maps and ungated motion boundaries until they come back "
                 "(semantic_fallback blank)")
-            self.sync.reset()  # images waiting for their maps will not get them
+            self.stream.drop_waiting()  # images waiting for their maps will not get them
         self._bridging = bridging
         return bridging
 
@@ -118,35 +121,29 @@ class FlowIO:
         except InputError as exc:
             self._bad("labels", str(exc))
             return
-        self._add("semantic", stamp, pipeline.LabelMap(labels, time.perf_counter()))
+        self._handle(self.stream.add_labels(stamp, pipeline.LabelMap(labels,
+                                                                      time.perf_counter())))
 
-    def _add(self, topic: str, stamp: int, item: Any) -> None:
-        before = self.sync.resets
-        pairs = self.sync.add(topic, stamp, item)
-        if self.sync.last_rejected:
-            self._bad("out_of_order", self.sync.last_rejected)
-        if self.sync.resets != before:
-            self.gate.reset()
-            self._reset("time jumped backwards")
-        for pair in pairs:
-            self._on_synced(pair)
+    def _handle(self, events: list[StreamEvent]) -> None:
+        """Act on what the frame stream made of one message: warn about a dropped one
+        (kinds out_of_order, size_mismatch), log a break, hand a pair to the worker."""
+        for event in events:
+            if event.dropped:
+                self._bad(event.kind, event.reason)
+                continue
+            self.stats.count("pairs")
+            if event.broken is not None:
+                self._reset(event.broken.reason)
+            if event.pair is not None:
+                self._submit(event.pair)
 
     def _reset(self, why: str) -> None:
         self.stats.count("resets")
         self.get_logger().info(f"frame pair reset: {why}; no flow for this frame")
 
-    def _on_synced(self, synced: SyncedPair) -> None:
-        try:
-            frame = pipeline.join(synced)
-        except InputError as exc:
-            self._bad("size_mismatch", str(exc))
-            return
-        self.stats.count("pairs")
-        pair, broken = self.gate.push(frame)  # the frame starts the next pair either way
-        if broken is not None:
-            self._reset(broken.reason)
-        if pair is None:
-            return
+    def _submit(self, pair: pipeline.FramePair) -> None:
+        """Hand `pair` to the inference worker; a pair still waiting is dropped (latest
+        wins)."""
         with self._cond:
             if self._job is not None:
                 self.stats.count("dropped_busy")
@@ -206,13 +203,14 @@ class FlowIO:
             "semantic_source": v["semantic_source"] if self.uses_semantics else "none",
             "semantic_fallback": v["semantic_fallback"],
             "motion_boundary_gating": self.boundary_gating(),
-            "pending_images": str(self.sync.pending("image")),
-            "pending_semantics": str(self.sync.pending("semantic")),
+            "pending_images": str(self.stream.pending("image")),
+            "pending_semantics": str(self.stream.pending("semantic")),
             "dds_profile": os.environ.get(dds_profile.ENV_VAR, ""),
             **{f"{t}_topic": name for t, name in self.input_topics.items()},
         }
         level, message, values = self.stats.report(
-            self.subscribes_semantic, float(v["semantic_timeout"]), self.sync.stats(), extra,
+            self.subscribes_semantic, float(v["semantic_timeout"]), self.stream.sync.stats(),
+            extra,
             fallback=v["semantic_fallback"], silence_s=self.semantic_silence_s())
         if self.uses_semantics and not self.subscribes_semantic and message == "running":
             message = "running camera only (blank label maps, motion boundaries ungated)"

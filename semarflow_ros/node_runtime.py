@@ -5,7 +5,7 @@ its steps at the moments they need them (docs/node.md, "Managed (lifecycle) node
 
   _declare_parameters  declare every parameter with its descriptor, read the values
   _load_model          validate the values, load (and compile) the model, warm it up
-  _open                create the synchronizer, publishers, subscriptions, worker, timer
+  _open                create the frame stream, publishers, subscriptions, worker, timer
   _close_io            stop the worker, destroy what `_open` created (model kept)
   _release_model       drop the model
 
@@ -36,7 +36,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from semarflow_core import pipeline
 from semarflow_core.blank_maps import BlankMapModel
 from semarflow_core.errors import SemarflowError
-from semarflow_core.sync import StampSynchronizer
+from semarflow_core.frame_stream import FrameStream, StreamSettings
 from semarflow_ros import node_params
 from semarflow_ros.diagnostics import NodeStats
 from semarflow_ros.node_io import TRANSPORT_WARN_PERIOD_S, FlowIO
@@ -114,9 +114,8 @@ class FlowRuntime(FlowIO):
         values = {**self.values,
                   **{p.name: p.value for p in params if p.name in node_params.SPECS}}
         self.options = self._output_options(values)
-        if getattr(self, "sync", None) is not None:
-            self.sync.configure(values["sync_tolerance"], values["max_frame_gap"])
-            self.gate.configure(values["max_frame_gap"])
+        if getattr(self, "stream", None) is not None:
+            self.stream.configure(values["sync_tolerance"], values["max_frame_gap"])
         self.values = values
 
     @staticmethod
@@ -177,15 +176,14 @@ class FlowRuntime(FlowIO):
 
     # ------------------------------------------------------------ topics
     def _open(self) -> None:
-        """Create the synchronizer, publishers, subscriptions, worker and diagnostics
+        """Create the frame stream, publishers, subscriptions, worker and diagnostics
         timer (the model is loaded). Raises NodeConfigError for a bad topic name."""
         v = self.values
         self.stats = NodeStats()
         self._warned: dict[str, tuple[float, int]] = {}
-        self.sync = StampSynchronizer(v["sync_tolerance"], v["queue_size"],
-                                      require_semantic=self.subscribes_semantic,
-                                      jump_reset_s=v["max_frame_gap"])
-        self.gate = pipeline.PairGate(v["max_frame_gap"])
+        self.stream = FrameStream(StreamSettings(
+            v["sync_tolerance"], v["queue_size"], v["max_frame_gap"],
+            semantic=self.subscribes_semantic))
         self._opened_s = time.monotonic()
         self._bridging = False
         depth = int(v["queue_size"])
@@ -263,7 +261,7 @@ class FlowRuntime(FlowIO):
             self._worker.join(timeout=30.0)
             self._worker = None
         self._destroy_entities()
-        self.sync = None
+        self.stream = None
 
     def _destroy_entities(self) -> None:
         for kind, entity in reversed(getattr(self, "_entities", [])):

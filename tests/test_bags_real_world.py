@@ -19,7 +19,7 @@ import rosbag_fixtures as rf
 from node_helpers import make_checkpoint
 
 from bags.errors import BagError
-from bags.replay import replay_bag
+from bags.replay import ReplayOptions, replay_bag
 from bags.to_dataset import ConvertOptions, convert_bags
 from semarflow_core.dataset_layout import SequenceLayout
 from semarflow_ros.cli import main
@@ -77,8 +77,8 @@ def test_replay_and_bag2dataset_decode_compressed_camera_and_png_labels(tmp_path
     assert "\n" not in line
 
     est = RecordingEstimator()
-    s = replay_bag(bag, tmp_path / "o", estimator=est, image_topic=cam, semantic_topic=sem,
-                   progress=False)
+    s = replay_bag(bag, tmp_path / "o", ReplayOptions(image_topic=cam, semantic_topic=sem),
+                   estimator=est, progress=False)
     assert s.pairs_processed == 3 and len(est.calls) == 3
     for k, (img1, _img2, lab1, _) in enumerate(est.calls):
         assert _err(img1, rf.textured(k)) < 0.5 * _err(img1[:, :, ::-1], rf.textured(k))
@@ -104,8 +104,8 @@ def test_jpeg_label_maps_are_refused_with_the_fix(tmp_path: Path, capsys):
     sem = "/cam/semantic/compressed"
     bag = rf.write_bag(tmp_path / "j", _frames(3, sem_codec="jpeg", sem=sem))
     with pytest.raises(BagError, match=r"JPEG-compressed label maps are lossy.*PNG"):
-        replay_bag(bag, tmp_path / "o", estimator=RecordingEstimator(), semantic_topic=sem,
-                   progress=False)
+        replay_bag(bag, tmp_path / "o", ReplayOptions(semantic_topic=sem),
+                   estimator=RecordingEstimator(), progress=False)
     assert main(["bag2dataset", str(bag), str(tmp_path / "ds"), "--semantic-topic", sem,
                  "--no-progress"]) == 2
     err = capsys.readouterr().err
@@ -257,8 +257,8 @@ def test_bare_mcap_from_the_mcap_library_with_compressed_camera(tmp_path: Path):
                                 "format": f["format"], "data": f["data"]})
         w.finish()
     est = RecordingEstimator(uses_semantics=False)
-    s = replay_bag(path, tmp_path / "o", estimator=est, image_topic=cam, copy_input=True,
-                   progress=False)
+    s = replay_bag(path, tmp_path / "o", ReplayOptions(image_topic=cam, copy_input=True),
+                   estimator=est, progress=False)
     assert s.pairs_processed == 3
     np.testing.assert_array_equal(est.calls[0][0], rf.textured(0))  # PNG: exact, RGB
     out = rf.read_mcap(tmp_path / "o")

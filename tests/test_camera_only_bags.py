@@ -17,7 +17,7 @@ import pytest
 from node_helpers import make_checkpoint
 from rosbag_fixtures import IMAGE, image, read_mcap, stamp, textured, write_bag
 
-from bags.replay import replay_bag
+from bags.replay import ReplayOptions, replay_bag
 from semarflow_core.blank_maps import BlankMapModel, blank_labels
 from semarflow_core.boundaries import motion_boundaries
 from semarflow_core.estimator import FlowEstimator
@@ -50,8 +50,8 @@ def test_blank_map_model_fills_only_missing_maps():
 def test_replay_camera_only_bag_uses_blank_maps(camera_bag, tmp_path):
     bag, ck = camera_bag
     est = FlowEstimator(ck, "cpu", "fp32", (64, 64), engine="torch")
-    summary = replay_bag(bag, tmp_path / "out", estimator=est, semantic_topic="none",
-                         progress=False)
+    summary = replay_bag(bag, tmp_path / "out", ReplayOptions(semantic_topic="none"),
+                         estimator=est, progress=False)
     assert summary.pairs_processed == 3
     got = read_mcap(tmp_path / "out")
     for msg, boundary in zip(got["/semarflow/flow"], got["/semarflow/motion_boundary"]):

@@ -15,7 +15,7 @@ import pytest
 
 from bags.errors import BagError
 from bags.reader import BagReader
-from bags.replay import METRICS_FILE, replay_bag
+from bags.replay import METRICS_FILE, ReplayOptions, replay_bag
 from bags.synthetic import T0_NS, translation_frames, write_translation_bag
 from bags.typesys import header_stamp_ns
 from bags.writer import BagWriter
@@ -71,8 +71,8 @@ def test_replay_outputs_and_metrics(tmp_path: Path, storage: str) -> None:
     src = _bag(tmp_path, n=5, storage=storage, semantic_delay_ns=3_000_000)
     est = OracleEstimator()
     out = tmp_path / "out"
-    s = replay_bag(src, out, estimator=est, storage=storage, occlusion=True, progress=False,
-                   keep_results=2)
+    s = replay_bag(src, out, ReplayOptions(storage=storage, occlusion=True), estimator=est,
+                   progress=False, keep_results=2)
     assert s.pairs_processed == 4 and s.frames_synced == 5 and len(est.calls) == 4
     assert s.skipped == {"first frame (no previous frame)": 1}
     rgbs, sems, _ = translation_frames(5, SIZE, SHIFT)
@@ -108,7 +108,7 @@ def test_replay_outputs_and_metrics(tmp_path: Path, storage: str) -> None:
 def test_replay_metrics_detect_error_and_copy_input(tmp_path: Path) -> None:
     src = _bag(tmp_path, n=4)
     out = tmp_path / "out"
-    s = replay_bag(src, out, estimator=OracleEstimator(bias=4.0), copy_input=True,
+    s = replay_bag(src, out, ReplayOptions(copy_input=True), estimator=OracleEstimator(bias=4.0),
                    progress=False)
     # EPE is the bias on every valid pixel; all those pixels are outliers (> 3 px, > 5 %)
     assert s.metrics["EPE_all"] == pytest.approx(4.0, abs=1e-5)
@@ -137,8 +137,8 @@ def test_replay_metrics_detect_error_and_copy_input(tmp_path: Path) -> None:
 
 def test_replay_window_and_cli_errors(tmp_path: Path, capsys) -> None:
     src = _bag(tmp_path, n=6)
-    s = replay_bag(src, tmp_path / "w", estimator=OracleEstimator(), start_s=0.15, end_s=0.45,
-                   progress=False)
+    s = replay_bag(src, tmp_path / "w", ReplayOptions(start_s=0.15, end_s=0.45),
+                   estimator=OracleEstimator(), progress=False)
     # frames at 0.2, 0.3, 0.4 s -> 2 pairs
     assert s.pairs_processed == 2
     with BagReader(tmp_path / "w") as r:
@@ -147,11 +147,13 @@ def test_replay_window_and_cli_errors(tmp_path: Path, capsys) -> None:
     with pytest.raises(BagError, match="exists already"):
         replay_bag(src, tmp_path / "w", estimator=OracleEstimator(), progress=False)
     with pytest.raises(BagError, match=r"topic /nope not in bag .*/camera/image_raw"):
-        replay_bag(src, tmp_path / "x", estimator=OracleEstimator(), image_topic="/nope")
+        replay_bag(src, tmp_path / "x", ReplayOptions(image_topic="/nope"),
+                   estimator=OracleEstimator())
     labelid_est = OracleEstimator()
     labelid_est.label_format = "labelid"  # labels are trainIds once decoded: refused
     with pytest.raises(BagError, match="estimator taking trainIds"):
-        replay_bag(src, tmp_path / "x", estimator=labelid_est, semantic_format="labelid")
+        replay_bag(src, tmp_path / "x", ReplayOptions(semantic_format="labelid"),
+                   estimator=labelid_est)
     assert not (tmp_path / "x").exists()
     # CLI: one line, exit 2, no traceback, no output left behind
     assert main(["replay", str(tmp_path / "missing"), str(tmp_path / "y")]) == 2
@@ -190,8 +192,8 @@ def test_replay_missing_semantics_and_bad_messages(tmp_path: Path) -> None:
         for t in range(3):
             w.write_image("/cam/left", T0_NS + t, "c", rgbs[t])
     with pytest.raises(BagError, match=r"semantic topic /camera/semantic not in bag.*/cam/left"):
-        replay_bag(only_img, tmp_path / "o2", estimator=OracleEstimator(),
-                   image_topic="/cam/left")
+        replay_bag(only_img, tmp_path / "o2", ReplayOptions(image_topic="/cam/left"),
+                   estimator=OracleEstimator())
     # semantic topic present but every map invalid -> nothing to process: error, no bag
     badsem = tmp_path / "badsem"
     with BagWriter(badsem) as w:
@@ -243,7 +245,8 @@ def test_foreign_types_are_copied_and_ros1_bags_read(tmp_path: Path) -> None:
         w.write_raw("/foo", "my_msgs/msg/Foo", ts.serialize_cdr(foo, "my_msgs/msg/Foo"), T0_NS,
                     msgdef=msgdef, digest=ts.hash_rihs01("my_msgs/msg/Foo"))
     out = tmp_path / "out"
-    s = replay_bag(mixed, out, estimator=OracleEstimator(), copy_input=True, progress=False)
+    s = replay_bag(mixed, out, ReplayOptions(copy_input=True), estimator=OracleEstimator(),
+                   progress=False)
     assert s.pairs_processed == 2
     got = _read(out)
     (f,) = got["/foo"]
@@ -266,8 +269,8 @@ def test_foreign_types_are_copied_and_ros1_bags_read(tmp_path: Path) -> None:
                 msg = Image(header=hdr, height=SIZE[0], width=SIZE[1], encoding=enc,
                             is_bigendian=0, step=arr.strides[0], data=arr.reshape(-1))
                 w.write(conn, stamp, ros1.serialize_ros1(msg, "sensor_msgs/msg/Image"))
-    s = replay_bag(bag1, tmp_path / "from_ros1", estimator=OracleEstimator(), copy_input=True,
-                   progress=False)
+    s = replay_bag(bag1, tmp_path / "from_ros1", ReplayOptions(copy_input=True),
+                   estimator=OracleEstimator(), progress=False)
     assert s.pairs_processed == 2 and s.copied_messages == 6
     got = _read(tmp_path / "from_ros1")
     img = got["/camera/image_raw"][2].msg
@@ -289,11 +292,11 @@ def test_replay_pairs_like_the_node_by_default(tmp_path: Path) -> None:
         replay_bag(delayed, tmp_path / "out1", estimator=est, progress=False)
     assert not est.calls and not (tmp_path / "out1").exists()
     summary = replay_bag(delayed, tmp_path / "out2", estimator=est, progress=False,
-                         sync_tolerance_s=node["sync_tolerance"] + 0.01)
+                         opts=ReplayOptions(sync_tolerance_s=node["sync_tolerance"] + 0.01))
     assert summary.pairs_processed == 5
     slow = _bag(tmp_path, "slow", fps=1.5)
     with pytest.raises(BagError, match="frame gap > max_frame_gap: 5"):
         replay_bag(slow, tmp_path / "out3", estimator=OracleEstimator(), progress=False)
     summary = replay_bag(slow, tmp_path / "out4", estimator=OracleEstimator(), progress=False,
-                         max_frame_gap_s=node["max_frame_gap"] + 0.5)
+                         opts=ReplayOptions(max_frame_gap_s=node["max_frame_gap"] + 0.5))
     assert summary.pairs_processed == 5

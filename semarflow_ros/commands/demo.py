@@ -76,7 +76,7 @@ def _check_outputs(out: Path, force: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from bags.replay import replay_bag
+    from bags.replay import ReplayOptions, replay_bag
     from semarflow_core.errors import InputError
     from semarflow_core.estimator import FlowEstimator
     from semarflow_ros.demo_preview import write_previews
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
                               precision=args.precision, engine=args.engine,
                               refine=args.refine, **kwargs)
     out_bag = out / "demo"
-    summary = replay_bag(sample, out_bag, estimator=estimator, copy_input=True,
+    summary = replay_bag(sample, out_bag, ReplayOptions(copy_input=True), estimator=estimator,
                          overwrite=args.force, progress=not args.no_progress,
                          keep_results=args.frames)
     png, gif = out / "demo_preview.png", out / "demo_preview.gif"

@@ -66,32 +66,19 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from bags.replay import replay_bag
+    from bags.replay import ReplayOptions, replay_bag
 
     torch.set_num_threads(max(1, min(torch.get_num_threads(), 8)))
-    summary = replay_bag(
-        args.in_bag,
-        args.out_bag,
-        checkpoint=args.checkpoint,
-        device=args.device,
-        precision=args.precision,
-        input_size=args.input_size,
-        engine=args.engine,
-        refine=args.refine,
-        image_topic=args.image_topic,
-        semantic_topic=args.semantic_topic,
-        gt_topic=args.gt_topic,
-        semantic_format=args.semantic_format,
-        storage=args.storage,
-        copy_input=args.copy_input,
-        occlusion=args.occlusion,
-        start_s=args.start,
-        end_s=args.end,
-        sync_tolerance_s=args.sync_tolerance,
-        max_frame_gap_s=args.max_frame_gap,
-        overwrite=args.force,
-        progress=not args.no_progress,
-    )
+    opts = ReplayOptions(
+        checkpoint=args.checkpoint, device=args.device, precision=args.precision,
+        input_size=args.input_size, engine=args.engine, refine=args.refine,
+        image_topic=args.image_topic, semantic_topic=args.semantic_topic,
+        gt_topic=args.gt_topic, semantic_format=args.semantic_format,
+        sync_tolerance_s=args.sync_tolerance, max_frame_gap_s=args.max_frame_gap,
+        start_s=args.start, end_s=args.end, storage=args.storage,
+        copy_input=args.copy_input, occlusion=args.occlusion)
+    summary = replay_bag(args.in_bag, args.out_bag, opts, overwrite=args.force,
+                         progress=not args.no_progress)
     for line in summary.lines():
         print(line)
     return 0
