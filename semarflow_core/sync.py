@@ -1,8 +1,8 @@
 """Pair a camera stream with its semantic stream by header stamp (no ROS needed).
 
 `StampSynchronizer` plays the role of message_filters' ApproximateTime policy for two
-topics, `"image"` and `"semantic"`. It is shared by the live node and by the offline bag
-replay, so both pair frames identically.
+topics, `"image"` and `"semantic"`. It runs inside `semarflow_core.frame_stream.FrameStream`,
+the one frame stream of the live node and the bag tools, so both pair frames identically.
 
 Rules (each stream is expected to be monotonic in its stamps):
 - An image and a semantic map with the same stamp are paired immediately.

@@ -24,7 +24,7 @@ from semarflow_core.pipeline import (
     process_pair,
     train_ids,
 )
-from semarflow_core.sync import StampSynchronizer, SyncedPair
+from semarflow_core.sync import PairBreak, StampSynchronizer, SyncedPair
 
 S = 1_000_000_000
 RNG = np.random.default_rng(0)
@@ -78,6 +78,14 @@ def test_gate_pairs_consecutive_frames_and_breaks_on_gap_jump_and_resolution():
     assert gate.push(_frame(11 * S + 3 * S // 10, h=16))[1].kind == "gap"
     gate.reset()
     assert gate.push(_frame(11 * S + 4 * S // 10, h=16)) == (None, None)
+    jump = PairBreak("backwards", "time jumped backwards by 9.000 s")
+    gate.configure(0.5)
+    gate.reset(jump)  # a clock jump: the next frame reports it, the one after pairs
+    assert gate.push(_frame(11 * S + 5 * S // 10, h=16)) == (None, jump)
+    assert gate.push(_frame(11 * S + 6 * S // 10, h=16))[0] is not None
+    fresh = PairGate(0.5)
+    fresh.reset(jump)  # nothing before the jump: just a first frame
+    assert fresh.push(_frame(S)) == (None, None)
     with pytest.raises(InputError):
         gate.configure(0.0)
 

@@ -89,6 +89,7 @@ def test_out_of_order_dropped_and_big_backwards_jump_resets():
     out = feed(s, [("image", 0), ("semantic", 0)])
     assert [p.stamp_ns for p in out] == [0]
     assert s.resets == 1  # the reset also forgets the semantic stream's last stamp
+    assert s.last_jump_ns == 5000 * MS  # how far back (the frame stream's log line)
 
 
 def test_without_semantics_every_image_is_a_pair():
