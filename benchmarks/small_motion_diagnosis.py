@@ -238,10 +238,10 @@ def training_shares(config_path: str, samples: int) -> dict[str, float]:
 
 def known_motion_pairs(frame: np.ndarray):
     """(name, frame 2, exact flow) for real `frame` moved by known motions (no occlusion
-    but at the border): sub-pixel to 8 px shifts and a 1 % zoom about the centre (the
+    but at the border): none, sub-pixel to 8 px shifts and a 1 % zoom about the centre (the
     expanding field of a car driving ahead). Frame 2 is frame 1 resampled (bicubic)."""
     h, w = frame.shape[:2]
-    out = []
+    out = [("none (identical frames)", np.float32([[1, 0, 0], [0, 1, 0]]))]
     for dx in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
         m = np.float32([[1, 0, dx], [0, 1, 0.4 * dx]])
         out.append((f"shift {dx:g},{0.4 * dx:g}", m))
