@@ -1,9 +1,11 @@
 """Convert bags into the sequence layout that training reads (`semarflow bag2dataset`).
 
 One bag -> one sequence: synchronized (image, semantic map) frames, decoded and paired by
-header stamp by the node's frame stream (`bags.frames.SyncedFrames`), every `stride`-th kept; with
-`min_flow_px` a frame is dropped while the mean OpenCV DIS flow magnitude from the last
-kept frame stays below that many pixels (ego standing still gives no training signal).
+header stamp by the node's frame stream (`bags.frames.SyncedFrames`), every `stride`-th
+kept; with `min_flow_px` a frame is dropped while the mean OpenCV DIS flow magnitude from
+the last kept frame stays below that many pixels (ego standing still gives no training
+signal). Where the stream breaks a pair (gap, clock jump, new resolution) a new sequence
+starts (`bags.segments`).
 Images are written as RGB PNG, semantic maps as uint8 trainId PNG (converted from
 labelIds if the bag has those), `index.csv` with header stamps, and `meta.json` naming
 the source bags and topics plus a deterministic train/val split by sequence.
