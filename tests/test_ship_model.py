@@ -88,9 +88,9 @@ def test_stored_weights_are_fp16_and_load_back_as_the_fp32_model(tmp_path):
     from training.ship_model import stored_weights
 
     ckpt = load_checkpoint(DEFAULT_CHECKPOINT)
-    half = stored_weights(ckpt.state_dict)
+    half = stored_weights(ckpt.state_dict, fp16=True)
     assert all(v.dtype == torch.float16 for v in half.values() if v.is_floating_point())
-    assert stored_weights(ckpt.state_dict, fp32=True) is ckpt.state_dict
+    assert stored_weights(ckpt.state_dict) is ckpt.state_dict
     path = save_checkpoint(tmp_path / "m.pt", ckpt.config, half, ckpt.metadata)
     model = load_checkpoint(path).build_model()
     p = next(model.parameters())

@@ -4,8 +4,8 @@
         [--weights CKPT] [--init-from CKPT]
 
 Takes the weights of the last RUN_DIR's ``checkpoints/last.pt`` (or of ``--weights``, e.g.
-a mean of its checkpoints written by ``training.average_weights``) and writes them (fp16
-unless ``--fp32``, our checkpoint format, atomically) to
+a mean of its checkpoints written by ``training.average_weights``) and writes them (fp32,
+or fp16 with ``--fp16``; our checkpoint format, atomically) to
 `semarflow_core/weights/semarflow_synth.pt`, whose sha256 it records in
 `semarflow_core/bundled_model.py` (checked at every load), with metadata: the resolved
 recipe of every run (a run continued from another with ``model.init`` is a phase of the
@@ -128,10 +128,10 @@ def _weights_text(phase: dict[str, Any]) -> str:
     return ""
 
 
-def stored_weights(state_dict: dict[str, Any], fp32: bool = False) -> dict[str, Any]:
-    """The weights as the bundled file stores them: floating tensors in fp16 (loading
-    casts them back to the model's fp32), or unchanged with `fp32`."""
-    if fp32:
+def stored_weights(state_dict: dict[str, Any], fp16: bool = False) -> dict[str, Any]:
+    """The weights as the bundled file stores them: unchanged, or with `fp16` floating
+    tensors in fp16 (half the file; loading casts them back to the model's fp32)."""
+    if not fp16:
         return state_dict
     return {k: v.half() if v.is_floating_point() else v for k, v in state_dict.items()}
 
@@ -152,9 +152,11 @@ def main() -> int:
                              "replaced, e.g. `git show REV:semarflow_core/weights/"
                              "semarflow_synth.pt > start.pt`)")
     parser.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
-    parser.add_argument("--fp32", action="store_true",
-                        help="store the weights in fp32 (default fp16: half the size; the "
-                             "shipped accuracy checks move by < 0.02 px, docs/results.md)")
+    parser.add_argument("--fp16", action="store_true",
+                        help="store the weights in fp16 (half the file). Measured for v9: "
+                             "the OpenVINO fp32 path is unchanged, the bf16 path moves the "
+                             "KITTI sample's Fl by 0.13 points, over the 0.1 the bundled "
+                             "model may move, so the bundled file stays fp32 (docs/results.md)")
     parser.add_argument("--input-size", metavar="HxW",
                         help="network size FlowEstimator and the node use by default for this "
                              "model (default: the '@HxW' of --method, else the training size)")
@@ -186,7 +188,7 @@ def main() -> int:
         "synth_val_other_rows": {name: {k: v for k, v in row.items() if k in SUMMARY_KEYS}
                                  for name, row in rows.items() if name != method},
     }
-    save_checkpoint(args.out, last.config, stored_weights(last.state_dict, args.fp32), metadata)
+    save_checkpoint(args.out, last.config, stored_weights(last.state_dict, args.fp16), metadata)
     if args.out.resolve() == DEFAULT_CHECKPOINT.resolve():
         record_sha256(sha256_of(args.out))  # checked before every load of the default model
     print(f"wrote {args.out} ({args.out.stat().st_size / 2**20:.1f} MiB): "
