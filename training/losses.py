@@ -71,17 +71,8 @@ def visibility(flow12: torch.Tensor, flow21: torch.Tensor, mode: str = "fb") -> 
 
 def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """(1 - SSIM) / 2 on 3x3 windows (reflection padded), clamped to [0, 1]; same shape as x."""
-    c1, c2 = 0.01**2, 0.03**2
-    x = F.pad(x, (1, 1, 1, 1), mode="reflect")
-    y = F.pad(y, (1, 1, 1, 1), mode="reflect")
-    mu_x = F.avg_pool2d(x, 3, 1)
-    mu_y = F.avg_pool2d(y, 3, 1)
-    sig_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
-    sig_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
-    sig_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
-    num = (2 * mu_x * mu_y + c1) * (2 * sig_xy + c2)
-    den = (mu_x * mu_x + mu_y * mu_y + c1) * (sig_x + sig_y + c2)
-    return torch.clamp((1 - num / den) / 2, 0, 1)
+    return ssim_distance_valid(F.pad(x, (1, 1, 1, 1), mode="reflect"),
+                               F.pad(y, (1, 1, 1, 1), mode="reflect"))
 
 
 def _census_transform(img: torch.Tensor) -> torch.Tensor:

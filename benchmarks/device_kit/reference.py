@@ -12,7 +12,6 @@ in eager fp32 on the CPU, quantised to 1/256 px (int32; at most 0.002 px off), p
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,11 +45,10 @@ def reference_path(size: tuple[int, int]) -> Path:
 
 
 def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """Hex sha256 of a file (the bundled model's check, semarflow_core/bundled_model.py)."""
+    from semarflow_core.bundled_model import sha256_of
+
+    return sha256_of(path)
 
 
 def model_inputs(pair: RefPair, device: torch.device | str, dtype: torch.dtype = torch.float32,

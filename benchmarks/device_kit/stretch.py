@@ -39,6 +39,10 @@ from .outputs import CHECKPOINT, SNAPSHOT_DIR, OutDir, log
 
 BYTES_PER_PIXEL = 17  # a training sample: 2 RGB frames, 2 label maps, flow fp32, valid
 
+#: Data workers start from a fresh interpreter: a worker forked after torch started its
+#: thread pools can wait forever on a lock one of those threads held.
+WORKER_START = "spawn"
+
 
 class CountersFrom(Sampler):
     """Sample counters start, start + 1, ... (the training stream is a function of them)."""
@@ -61,7 +65,8 @@ class MemorySet(Dataset):
 
     def __init__(self, base: Dataset, workers: int) -> None:
         loader = DataLoader(base, batch_size=None, num_workers=workers, collate_fn=_as_is,
-                            worker_init_fn=_quiet_worker if workers else None)
+                            worker_init_fn=_quiet_worker if workers else None,
+                            multiprocessing_context=WORKER_START if workers else None)
         self.items = list(loader)
         self.has_semantics = getattr(base, "has_semantics", True)
 
@@ -285,6 +290,7 @@ def stream_loader(tr: Any, batch: int, base_batch: int, workers: int,
                       num_workers=workers, pin_memory=tr.device.type == "cuda",
                       prefetch_factor=prefetch if workers else None,
                       worker_init_fn=_quiet_worker if workers else None,
+                      multiprocessing_context=WORKER_START if workers else None,
                       persistent_workers=False)
 
 
