@@ -23,6 +23,7 @@ shows how to put a real camera driver and segmentation node in their place.
 
 import os
 import shutil
+import sys
 
 
 def generate_launch_description():
@@ -36,8 +37,10 @@ def generate_launch_description():
 
     share = get_package_share_directory("semarflow_ros")
     # `semarflow` is installed next to flow_node (lib/semarflow_ros/, what `ros2 run`
-    # finds) by colcon, on PATH by pip
-    semarflow = shutil.which("semarflow") or os.path.join(
+    # finds) by colcon, next to the Python that runs this (a virtual environment's bin/,
+    # on PATH or not) by pip
+    semarflow = shutil.which("semarflow", path=os.pathsep.join(
+        [os.path.dirname(sys.executable), os.environ.get("PATH", "")])) or os.path.join(
         get_package_prefix("semarflow_ros"), "lib", "semarflow_ros", "semarflow")
     profile = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.path.join(
         share, "config", "fastdds_large_images.xml")
