@@ -75,13 +75,15 @@ def generate_launch_description():
         remappings=[("image", camera_topic), ("semantic", semantic_topic)],
         output="screen",
     )
-    # the players start once flow_node subscribes (its model loaded), so no frame is lost
+    # the players start once flow_node subscribes (its model loaded), then give DDS a
+    # second to finish matching both ends, so no frame is lost: a publisher that sees the
+    # subscriber can still send before the subscriber has matched it
     camera = ExecuteProcess(
         name="camera", output="screen",
         cmd=[semarflow, "play", bag, "--topics", camera_topic, "--rate", rate,
-             "--wait-for-subscribers", "300"])
+             "--wait-for-subscribers", "300", "--delay", "1.0"])
     segmentation = ExecuteProcess(
         name="segmentation", output="screen",
         cmd=[semarflow, "play", bag, "--topics", semantic_topic, "--rate", rate,
-             "--wait-for-subscribers", "300"])
+             "--wait-for-subscribers", "300", "--delay", "1.0"])
     return LaunchDescription([*args, env, flow, camera, segmentation])
