@@ -234,6 +234,45 @@ def report_kept(target: PathLike, kept: list[str]) -> None:
                   file=sys.stderr, flush=True)
 
 
+class LockHeld(Exception):
+    """`acquire_lock_file`: another process holds the lock; `holder` is what it wrote there."""
+
+    def __init__(self, holder: str) -> None:
+        super().__init__(holder)
+        self.holder = holder
+
+
+def acquire_lock_file(lock: Path) -> int:
+    """An exclusive, non-blocking flock on the file `lock` (created if missing): its fd,
+    for `release_lock_file`. Raises LockHeld when another process holds it, OSError when
+    it cannot be created. A lock file unlinked by its previous holder while we opened it
+    is opened again, so two processes never both hold it."""
+    import fcntl
+
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            raise LockHeld(holder) from None
+        try:
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    return fd
+
+
+def release_lock_file(lock: Path, fd: int) -> None:
+    """Remove the lock file and drop the lock taken by `acquire_lock_file`."""
+    with contextlib.suppress(OSError):
+        lock.unlink()
+    os.close(fd)
+
+
 @contextlib.contextmanager
 def exclusive_output(target: PathLike) -> Iterator[None]:
     """Hold a lock for writing `target` and remove partial outputs of killed runs.
@@ -243,7 +282,6 @@ def exclusive_output(target: PathLike) -> Iterator[None]:
     is held no other semarflow command is writing `target`, so any such sibling is stale
     and removed. A second command writing the same output meanwhile is refused.
     """
-    import fcntl
 
     t = Path(target)
     parent = t.parent
@@ -252,29 +290,17 @@ def exclusive_output(target: PathLike) -> Iterator[None]:
     except OSError as exc:
         raise _target_error(exc, t) from None
     lock = parent / f".{t.name}.lock"
-    while True:
-        try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise _target_error(exc, t) from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise InputError(f"{t}: another semarflow command is writing this output "
-                             "right now") from None
-        try:
-            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
-                break  # the lock file was not removed by a previous holder meanwhile
-        except FileNotFoundError:
-            pass
-        os.close(fd)
+    try:
+        fd = acquire_lock_file(lock)
+    except LockHeld:
+        raise InputError(f"{t}: another semarflow command is writing this output "
+                         "right now") from None
+    except OSError as exc:
+        raise _target_error(exc, t) from None
     try:
         for stale in glob.glob(os.path.join(glob.escape(str(parent)),
                                             f".{glob.escape(t.name)}.partial-*")):
             shutil.rmtree(stale, ignore_errors=True)
         yield
     finally:
-        with contextlib.suppress(OSError):
-            lock.unlink()
-        os.close(fd)
+        release_lock_file(lock, fd)

@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from semarflow_core.errors import InputError
+from semarflow_core.fileutil import LockHeld, acquire_lock_file, release_lock_file
 
 RUN_FILES = ("config.yaml", "train.log", "metrics.jsonl", "tb", "checkpoints")
 
@@ -69,35 +70,21 @@ def lock_run_dir(run_dir: str | os.PathLike[str]) -> Iterator[None]:
     """Hold an exclusive lock on `run_dir` (a hidden `.RUN.lock` beside it) while
     training; refuse (InputError) when another process holds it. Rank 0 only: the ranks
     of one torchrun job share the folder."""
-    import fcntl
-
     run = Path(run_dir)
     if int(os.environ.get("RANK", "0")) != 0:
         yield
         return
     lock = _lock_path(run)
     lock.parent.mkdir(parents=True, exist_ok=True)
-    while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip()
-            os.close(fd)
-            raise InputError(f"{run}: another process{f' (pid {holder})' if holder else ''} "
-                             "is training in this run directory right now; wait for it or "
-                             "stop it first") from None
-        try:
-            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
-                break  # not unlinked by the previous holder while we waited for it
-        except FileNotFoundError:
-            pass
-        os.close(fd)
+    try:
+        fd = acquire_lock_file(lock)
+    except LockHeld as busy:
+        pid = f" (pid {busy.holder})" if busy.holder else ""
+        raise InputError(f"{run}: another process{pid} is training in this run directory "
+                         "right now; wait for it or stop it first") from None
     try:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         yield
     finally:
-        with contextlib.suppress(OSError):
-            lock.unlink()
-        os.close(fd)
+        release_lock_file(lock, fd)
