@@ -39,10 +39,12 @@ EXTRAS_REQUIRE = {
     ],
     # ONNX Runtime inference (engine onnxruntime; `export-onnx`'s check).
     "onnx": ["onnxruntime>=1.18"],
-    # Development: tests, lint, the independent MCAP reader, the colcon build check, and
-    # the curve fit and plots of the benchmark/figure scripts.
+    # Development: tests, lint, the independent MCAP reader, the colcon build check, the
+    # curve fit and plots of the benchmark/figure scripts, and the history rewrite of
+    # training.strip_history.
     "dev": [
         "pytest>=8",
+        "git-filter-repo>=2.38",
         "ruff==0.17.7",
         "mcap>=1.2",
         "mcap-ros2-support>=0.5",

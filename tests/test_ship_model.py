@@ -65,20 +65,25 @@ def test_phases_of_the_starting_checkpoint_come_first(tmp_path):
     assert _inherited_phases(run) == []
 
 
-def test_a_replaced_start_checkpoint_is_refused_and_init_from_names_the_real_one(tmp_path):
+def test_an_earlier_shipping_of_the_same_run_gives_the_phases_before_it(tmp_path):
+    """The bundled file replaced the run's start (`model.init`): shipping its last run again
+    inherits the phases before that run, as from the real start, which is not kept."""
     from semarflow_core.checkpoint import save_checkpoint
 
     bundled = load_checkpoint(DEFAULT_CHECKPOINT)
-    shipped_runs = tuple(p["run"] for p in bundled.metadata["phases"])
-    run = tmp_path / shipped_runs[-1]  # the bundled model's last run, shipped again later
+    phases = bundled.metadata["phases"]
+    run = tmp_path / phases[-1]["run"]  # the bundled model's last run, shipped again later
     run.mkdir()
     (run / "config.yaml").write_text(yaml.safe_dump({"model": {"init": str(DEFAULT_CHECKPOINT)}}))
-    with pytest.raises(SystemExit, match="already records run"):
-        _inherited_phases(run, shipped_runs=(run.name,))
+    assert _inherited_phases(run, shipped_runs=(run.name,)) == phases[:-1]
+    # the run recorded with another run after it: not an earlier shipping of it -> refused
+    later = save_checkpoint(tmp_path / "later.pt", bundled.config, bundled.state_dict,
+                            {"phases": [*phases, {"run": "fine_tune", "config": {}}]})
+    with pytest.raises(SystemExit, match="followed by other runs"):
+        _inherited_phases(run, later, (run.name,))
     start = tmp_path / "start.pt"  # the checkpoint that run really started from
-    save_checkpoint(start, bundled.config, bundled.state_dict,
-                    {"phases": bundled.metadata["phases"][:-1]})
-    assert _inherited_phases(run, start, (run.name,)) == bundled.metadata["phases"][:-1]
+    save_checkpoint(start, bundled.config, bundled.state_dict, {"phases": phases[:-1]})
+    assert _inherited_phases(run, start, (run.name,)) == phases[:-1]
 
 
 def test_stored_weights_are_fp16_and_load_back_as_the_fp32_model(tmp_path):

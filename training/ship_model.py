@@ -69,9 +69,10 @@ def _inherited_phases(run_dir: Path, init_from: Path | None = None,
                       shipped_runs: tuple[str, ...] = ()) -> list[dict[str, Any]]:
     """The phases recorded in the checkpoint the first run started from (`init_from`, by
     default its `model.init`), so a model fine-tuned from the bundled one keeps its whole
-    history. Refuses a start checkpoint whose history already holds one of the runs being
-    shipped: the file at `model.init` was replaced since (e.g. by an earlier shipping of
-    the same run), and the run's own start must be given with --init-from."""
+    history. A start checkpoint whose history ends with runs being shipped is an earlier
+    shipping of those runs (the file at `model.init` was replaced since): the phases before
+    them are the run's start. One that holds them with other runs after them is refused:
+    the run's own start must then be given with --init-from."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     init = init_from or (cfg.get("model") or {}).get("init")
     if not init:
@@ -81,12 +82,15 @@ def _inherited_phases(run_dir: Path, init_from: Path | None = None,
         raise SystemExit(f"error: {run_dir} started from {init}, which is not here: its "
                          "training history cannot be recorded (give it with --init-from)")
     phases = list(load_checkpoint(path).metadata.get("phases", []))
+    first_again = next((i for i, p in enumerate(phases) if p.get("run") in shipped_runs), None)
+    if first_again is None:
+        return phases
+    if all(p.get("run") in shipped_runs for p in phases[first_again:]):
+        return phases[:first_again]
     again = sorted({p.get("run") for p in phases} & set(shipped_runs))
-    if again:
-        raise SystemExit(f"error: {path} already records run(s) {', '.join(again)}: it is not "
-                         f"the checkpoint {run_dir} started from (replaced since?); give "
-                         "that one with --init-from")
-    return phases
+    raise SystemExit(f"error: {path} records run(s) {', '.join(again)} followed by other runs: "
+                     f"it is not the checkpoint {run_dir} started from; give that one with "
+                     "--init-from")
 
 
 def _is_supervised(phase: dict[str, Any]) -> bool:
