@@ -195,6 +195,18 @@ def refuse_existing(paths: Iterable[PathLike | None], force: bool,
             raise error(f"{path}: output exists already (remove it or pass --force)")
 
 
+def staging_dir(target: PathLike) -> Path:
+    """A hidden `.NAME.partial-*` sibling of `target` to build a folder in before
+    `replace_dir`; it gets a normal folder's permissions (mkdtemp makes 0700, which would
+    leave a finished dataset unreadable for the rest of a team)."""
+    target = Path(target)
+    staged = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(staged, 0o777 & ~umask)
+    return staged
+
+
 def replace_dir(target: PathLike, staged: PathLike, own: Iterable[str] = ()) -> list[str]:
     """Move the finished folder `staged` to `target`, keeping what the command did not write.
 

@@ -82,6 +82,9 @@ def test_force_keeps_files_the_command_did_not_write(root, tmp_path, capsys, com
         args = ["synth", "--bag", str(out), "--length", "2", "--size", "64x128",
                 "--no-progress"]
     assert cli(args) == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # a normal folder, not mkdtemp's 0700
     (out / "my_notes.txt").write_text("a year of work")
     (out / "mine").mkdir()
     (out / "mine" / "data.csv").write_text("1,2")

@@ -8,7 +8,6 @@ import contextlib
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from semarflow_core.dataset_layout import (
     frame_name,
 )
 from semarflow_core.errors import DatasetError, InputError
-from semarflow_core.fileutil import atomic_write, replace_dir, report_kept
+from semarflow_core.fileutil import atomic_write, replace_dir, report_kept, staging_dir
 from semarflow_core.flow_io import write_kitti_png
 
 from .api import (
@@ -91,7 +90,7 @@ def staged_output(out: str | os.PathLike[str], force: bool = False) -> Iterator[
             raise InputError(f"{target}: not empty and not a semarflow dataset; refusing to "
                              "replace it even with --force")
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+    tmp = staging_dir(target)
     try:
         yield tmp
         report_kept(target, replace_dir(target, tmp, _own_names(target)))
