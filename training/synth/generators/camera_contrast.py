@@ -2,7 +2,7 @@
 tonal range of real camera frames (camera_detail.py: a per-primitive detail layer, textures
 filtered at half the pixel footprint, a per-scene tone curve). It changes appearance only:
 a seed's geometry, flow, occlusion and label maps are generator 2's. Its output is pinned
-byte for byte (tests/test_synth_v3.py)."""
+byte for byte (tests/test_synth_camera_contrast.py)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 show and generator 1 lacks (street_details.py: thin structures, articulated people and
 two-wheelers, camera roll and bounce, low-sun and overcast light), textures at every scale
 (fine_textures.py) and coloured light with aerial haze (lighting.COLOURED_LIGHT).
-Its output is pinned byte for byte (tests/test_synth_v3.py)."""
+Its output is pinned byte for byte (tests/test_synth_camera_contrast.py)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Generator 1 (``semarflow-synth-1``): a street of boxes and ellipsoids (layout.py,
 shapes.py) with band-limited procedural textures (textures.py) under white light
 (lighting.WHITE_LIGHT). synth-val is rendered with it, so its output is pinned byte for
-byte (tests/test_synth_v2.py)."""
+byte (tests/test_synth_detailed_street.py)."""
 
 from __future__ import annotations
 
