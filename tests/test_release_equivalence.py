@@ -22,7 +22,7 @@ from training.augment import (
     ARConfig,
     _rotation_between,
     ar_transform,
-    jitter,
+    loader_jitter,
     sample_params,
     transform_flow,
     transform_labels_onehot,
@@ -202,10 +202,15 @@ def test_jitter_before_the_warp_gives_the_semantic_augmentation_its_background()
     zeros, ones = torch.zeros(3, 2, 32, 64), torch.ones(3, 1, 32, 64)
     tr = ar_transform(img1, img2, None, None, zeros, ones, cfg,
                       torch.Generator().manual_seed(5), jitter_first=True)
-    prm = sample_params(3, 32, 64, cfg, torch.Generator().manual_seed(5), "cpu")
-    torch.testing.assert_close(tr["jittered1"], jitter(img1, prm))
-    torch.testing.assert_close(tr["jittered2"], jitter(img2, prm))
+    gen = torch.Generator().manual_seed(5)
+    prm = sample_params(3, 32, 64, cfg, gen, "cpu")
+    # the release loader's 8-bit PIL jitter (checked against its numbers in
+    # test_release_sem_aug_fixtures.py), drawn after the AR parameters
+    j1, j2 = loader_jitter(img1, img2, prm, cfg, gen)
+    torch.testing.assert_close(tr["jittered1"], j1)
+    torch.testing.assert_close(tr["jittered2"], j2)
     assert not torch.allclose(tr["jittered1"], img1)
+    assert torch.equal((tr["jittered1"] * 255).round() / 255, tr["jittered1"])  # 8-bit
     plain = ar_transform(img1, img2, None, None, zeros, ones, cfg,
                          torch.Generator().manual_seed(5))
     assert "jittered1" not in plain

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -250,6 +251,68 @@ def jitter(img: torch.Tensor, prm: ARParams) -> torch.Tensor:
     return _gaussian_blur(x.clamp(0, 1), prm.sigma, prm.blur)
 
 
+RELEASE_BLUR_RADIUS = (0.0, 3.0)  # the release loader's GaussianBlur radius U(0, 3)
+
+
+def _pil_blur_radius(radius: float, passes: int = 3) -> float:
+    """PIL's box radius of one of `passes` box blurs for a Gaussian of `radius` (its C
+    code's float32 arithmetic, the square root in double)."""
+    f = np.float32
+    sigma2 = f(radius) * f(radius) / f(passes)
+    big_l = f(np.sqrt(12.0 * np.float64(sigma2) + 1.0))
+    small_l = f(np.floor((np.float64(big_l) - 1.0) / 2.0))
+    a = (f(2) * small_l + f(1)) * (small_l * (small_l + f(1)) - f(3) * sigma2)
+    a = a / (f(6) * (sigma2 - (small_l + f(1)) * (small_l + f(1))))
+    return float(small_l + a)
+
+
+def _pil_box_pass(x: torch.Tensor, radius: float) -> torch.Tensor:
+    """One of PIL's box blurs along the last axis of integer pixels (edges repeated, the
+    fractional radius as a weight of the two next pixels, 8.24 fixed point, rounded)."""
+    r = int(radius)
+    ww = int(np.float32(1 << 24) / (np.float32(radius) * np.float32(2) + np.float32(1)))
+    fw = ((1 << 24) - (2 * r + 1) * ww) // 2
+    n = x.shape[-1]
+    idx = torch.arange(-r - 1, n + r + 1, device=x.device).clamp(0, n - 1)
+    padded = x[..., idx]
+    csum = torch.nn.functional.pad(padded.cumsum(-1), (1, 0))
+    acc = csum[..., 2 * r + 2:2 * r + 2 + n] - csum[..., 1:1 + n]  # in[x - r .. x + r]
+    far = padded[..., :n] + padded[..., 2 * r + 2:]                 # in[x - r - 1], in[x + r + 1]
+    return (acc * ww + far * fw + (1 << 23)) >> 24
+
+
+def pil_gaussian_blur(u8: torch.Tensor, radius: float) -> torch.Tensor:
+    """PIL's ImageFilter.GaussianBlur(radius) of C x H x W integer pixels: three box blurs
+    along each row, then three along each column, every pass rounded to 8 bits."""
+    box = _pil_blur_radius(radius)
+    if box == 0:
+        return u8.clone()
+    x = u8.long()
+    for _ in range(3):
+        x = _pil_box_pass(x, box)
+    x = x.transpose(-1, -2)
+    for _ in range(3):
+        x = _pil_box_pass(x, box)
+    return x.transpose(-1, -2).to(u8.dtype)
+
+
+def release_jitter(img: torch.Tensor, brightness: torch.Tensor, blur: torch.Tensor,
+                   radius: torch.Tensor) -> torch.Tensor:
+    """The release loader's appearance transform, as its torchvision / PIL pipeline
+    computes it (docs/method.md, "Semantic augmentation", "Release:" (a)): each frame to
+    8 bits by truncation (ToPILImage), brightness as PIL's blend with black (float32
+    factor, truncated, clipped), PIL's GaussianBlur of the drawn radius where `blur`, back
+    to [0, 1] (ToTensor). img B x 3 x H x W in [0, 1]; brightness, radius B; blur B bool."""
+    u8 = img.detach().float().clamp(0, 1).mul(255).to(torch.uint8)
+    out = []
+    for i in range(img.shape[0]):
+        x = (brightness[i].float().cpu() * u8[i].float()).floor().clamp(0, 255).to(torch.uint8)
+        if bool(blur[i]):
+            x = pil_gaussian_blur(x, float(radius[i]))
+        out.append(x)
+    return torch.stack(out).float().div(255).to(img.dtype)
+
+
 def add_noise(x: torch.Tensor, prm: ARParams, gen: torch.Generator) -> torch.Tensor:
     """Additive Gaussian noise of the drawn std, clamped to [0, 1]."""
     noise = torch.randn(x.shape, generator=gen, device=x.device, dtype=x.dtype)
@@ -292,7 +355,8 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
     B x 19 x H x W (`bilinear_onehot`). `jitter_first` jitters and blurs the frames before
     the spatial warp, as the release's loader does, and also returns those unwarped frames
     as ``jittered1`` / ``jittered2`` (the semantic augmentation's background with
-    `sem_aug.background: jittered`); the noise is added after the warp either way.
+    `sem_aug.background: jittered`; `loader_jitter`, the release's 8-bit PIL pipeline); the
+    noise is added after the warp either way.
     """
     b, _, h, w = img1.shape
     prm = sample_params(b, h, w, cfg, gen, img1.device)
@@ -301,7 +365,7 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
     pad = "border" if inside else "zeros"
     out: dict[str, torch.Tensor | None] = {}
     if jitter_first:
-        j1, j2 = jitter(img1, prm), jitter(img2, prm)
+        j1, j2 = loader_jitter(img1, img2, prm, cfg, gen)
         out["jittered1"], out["jittered2"] = j1, j2
         i1 = add_noise(transform_image(j1, prm.t1, pad), prm, gen)
         i2 = add_noise(transform_image(j2, prm.t2, pad), prm, gen)
@@ -317,8 +381,22 @@ def ar_transform(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor | No
 
 def jitter_pair(img1: torch.Tensor, img2: torch.Tensor, cfg: ARConfig, gen: torch.Generator
                 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Both frames jittered and blurred with one draw per pair (the release's background
-    of the semantic augmentation when no AR pass runs in the same iteration)."""
+    """Both frames jittered and blurred as the release's loader, one draw per pair (the
+    semantic augmentation's jittered background when no AR pass runs in the iteration)."""
     b, _, h, w = img1.shape
     prm = sample_params(b, h, w, cfg, gen, img1.device)
-    return jitter(img1, prm), jitter(img2, prm)
+    return loader_jitter(img1, img2, prm, cfg, gen)
+
+
+def loader_jitter(img1: torch.Tensor, img2: torch.Tensor, prm: ARParams, cfg: ARConfig,
+                  gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both frames as the release's loader jitters them (`release_jitter`): the pair's
+    brightness factor and blur flag of `prm`, a blur radius U(RELEASE_BLUR_RADIUS) drawn
+    here (after `prm`'s draws). Brightness only: the release's configs jitter nothing else
+    (cj_con, cj_sat, cj_hue 0), so with one op the old ColorJitter's random op order is moot."""
+    if cfg.contrast or cfg.saturation:
+        raise ValueError("sem_aug.background jittered follows the release's loader, which "
+                         "jitters brightness only: set ar.contrast and ar.saturation to 0")
+    radius = _uniform(gen, img1.shape[0], *RELEASE_BLUR_RADIUS, prm.blur.device)
+    return (release_jitter(img1, prm.brightness, prm.blur, radius),
+            release_jitter(img2, prm.brightness, prm.blur, radius))

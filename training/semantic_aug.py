@@ -16,10 +16,14 @@
    target flow inside the mask = that motion; loss mask = max(non-occluded, mask); sky:
    target flow halved and added to the loss mask. Options: vehicles only, no poles/sky,
    "loss on new occlusions only".
+4. `SemAugDraws`: every random choice of steps 2-3 goes through one small interface, by
+   default `TorchDraws` on the trainer's generator; `ReplayDraws` feeds recorded choices
+   (e.g. the release's, tests/test_release_sem_aug_fixtures.py) through the same code path.
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +77,140 @@ class SemAugConfig:
             if key in d:
                 d[key] = tuple(d[key])
         return cls(**d)
+
+
+class SemAugDraws(ABC):
+    """The random choices of the cache and the third pass (docs/method.md, "Semantic
+    augmentation and the occluder cache"). Subclasses return them; the functions of this
+    module take one (or a torch.Generator, wrapped in `TorchDraws`)."""
+
+    @abstractmethod
+    def class_orders(self, ready: list[str], n: int) -> list[list[str]]:
+        """`n` random orders of the ready classes (one per image, or one per batch)."""
+
+    @abstractmethod
+    def entry(self, cls: str, n_items: int) -> int:
+        """One uniform index into a class cache of `n_items` (`entry_draw: independent`)."""
+
+    @abstractmethod
+    def distinct_entries(self, cls: str, n_items: int, k: int) -> list[int]:
+        """`k` distinct indices into a class cache (`entry_draw: distinct`)."""
+
+    @abstractmethod
+    def motion(self, b: int, cfg: SemAugConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per pasted object a motion scale U(scale_range) and a sign (+-1), B each."""
+
+    @abstractmethod
+    def replace_slot(self, cls: str, capacity: int) -> int:
+        """The slot a push replaces once the class cache is full (`independent`)."""
+
+    @abstractmethod
+    def overwrite_slots(self, cls: str, pool: int, k: int) -> list[int]:
+        """`k` distinct slots among the first `pool` that a batch's push overwrites
+        (`entry_draw: distinct`, the release's push)."""
+
+    @abstractmethod
+    def vehicle(self, n: int) -> int:
+        """Which of an image's `n` accepted vehicles is cached (`vehicles_cached:
+        one_random`)."""
+
+
+class TorchDraws(SemAugDraws):
+    """The choices drawn from a torch.Generator (the trainer's; the order of the draws is
+    that of the code before this interface, so seeded runs are unchanged)."""
+
+    def __init__(self, gen: torch.Generator) -> None:
+        self.gen = gen
+
+    def _randint(self, n: int) -> int:
+        return int(torch.randint(0, n, (1,), generator=self.gen, device=self.gen.device))
+
+    def _perm(self, n: int) -> list[int]:
+        return [int(i) for i in torch.randperm(n, generator=self.gen, device=self.gen.device)]
+
+    def class_orders(self, ready: list[str], n: int) -> list[list[str]]:
+        return [[ready[j] for j in self._perm(len(ready))] for _ in range(n)]
+
+    def entry(self, cls: str, n_items: int) -> int:
+        return self._randint(n_items)
+
+    def distinct_entries(self, cls: str, n_items: int, k: int) -> list[int]:
+        return self._perm(n_items)[:k]
+
+    def motion(self, b: int, cfg: SemAugConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        lo, hi = cfg.scale_range
+        scale = lo + (hi - lo) * torch.rand(b, generator=self.gen, device=self.gen.device)
+        sign = torch.where(torch.rand(b, generator=self.gen, device=self.gen.device)
+                           < cfg.reverse_prob, -1.0, 1.0)
+        return scale, sign
+
+    def replace_slot(self, cls: str, capacity: int) -> int:
+        return self._randint(capacity)
+
+    def overwrite_slots(self, cls: str, pool: int, k: int) -> list[int]:
+        return self._perm(pool)[:k]
+
+    def vehicle(self, n: int) -> int:
+        return self._randint(n)
+
+
+class ReplayDraws(SemAugDraws):
+    """Recorded choices fed back in call order: `record` maps a method name of
+    `SemAugDraws` to the list of its results (motion: pairs of scale and sign lists;
+    class_orders: lists of orders). A call beyond the record is an error."""
+
+    def __init__(self, record: dict[str, list]) -> None:
+        self.record = {k: list(v) for k, v in record.items()}
+
+    def _next(self, name: str) -> Any:
+        queue = self.record.get(name)
+        if not queue:
+            raise LookupError(f"ReplayDraws: no recorded {name} left")
+        return queue.pop(0)
+
+    def class_orders(self, ready: list[str], n: int) -> list[list[str]]:
+        orders = [[c for c in order if c in ready] for order in self._next("class_orders")]
+        if len(orders) != n or any(sorted(o) != sorted(ready) for o in orders):
+            raise ValueError(f"ReplayDraws: recorded orders {orders} do not fit {ready} x {n}")
+        return orders
+
+    def entry(self, cls: str, n_items: int) -> int:
+        return int(self._next("entry"))
+
+    def distinct_entries(self, cls: str, n_items: int, k: int) -> list[int]:
+        idx = [int(i) for i in self._next("distinct_entries")]
+        if len(idx) != k or len(set(idx)) != k or max(idx) >= n_items:
+            raise ValueError(f"ReplayDraws: {idx} are not {k} distinct of {n_items}")
+        return idx
+
+    def motion(self, b: int, cfg: SemAugConfig) -> tuple[torch.Tensor, torch.Tensor]:
+        scale, sign = self._next("motion")
+        return (torch.as_tensor(scale, dtype=torch.float32),
+                torch.as_tensor(sign, dtype=torch.float32))
+
+    def replace_slot(self, cls: str, capacity: int) -> int:
+        return int(self._next("replace_slot"))
+
+    def overwrite_slots(self, cls: str, pool: int, k: int) -> list[int]:
+        idx = [int(i) for i in self._next("overwrite_slots")]
+        if len(idx) != k or max(idx, default=0) >= pool:
+            raise ValueError(f"ReplayDraws: {idx} are not {k} slots of {pool}")
+        return idx
+
+    def vehicle(self, n: int) -> int:
+        return int(self._next("vehicle"))
+
+    def left(self) -> dict[str, int]:
+        """How many recorded choices of each kind were not used."""
+        return {k: len(v) for k, v in self.record.items() if v}
+
+
+def as_draws(gen: torch.Generator | SemAugDraws) -> SemAugDraws:
+    """A generator wrapped in `TorchDraws`; a `SemAugDraws` as it is."""
+    return gen if isinstance(gen, SemAugDraws) else TorchDraws(gen)
+
+
+Rng = torch.Generator | SemAugDraws
 
 
 @dataclass
@@ -195,39 +333,64 @@ class OccluderCache:
         """A class is used only once its cache is full."""
         return len(self.entries[cls]) >= self.capacity
 
-    def push(self, cls: str, entry: dict[str, torch.Tensor], gen: torch.Generator) -> None:
+    def push(self, cls: str, entry: dict[str, torch.Tensor], gen: Rng) -> None:
         """Add an entry; once full, replace a uniformly random one."""
         items = self.entries[cls]
         if len(items) < self.capacity:
             items.append(entry)
         else:
-            idx = int(torch.randint(0, self.capacity, (1,), generator=gen, device=gen.device))
-            items[idx] = entry
+            items[as_draws(gen).replace_slot(cls, self.capacity)] = entry
 
-    def sample(self, cls: str, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    def push_batch(self, cls: str, batch: list[dict[str, torch.Tensor]], gen: Rng) -> None:
+        """A batch's entries of one class pushed at once, as the release's cache does
+        (`entry_draw: distinct`): appended while they fit; else the free slots take the
+        first ones and the rest overwrite distinct random slots among those filled before;
+        once full, the batch overwrites distinct random slots (no entry of the batch
+        replaces another)."""
+        items, n = self.entries[cls], len(batch)
+        if not n:
+            return
+        count, draws = len(items), as_draws(gen)
+        if count <= self.capacity - n:
+            items.extend(batch)
+            return
+        space = max(self.capacity - count, 0)
+        items.extend(batch[:space])
+        pool = count if space else self.capacity
+        for slot, entry in zip(draws.overwrite_slots(cls, pool, n - space), batch[space:]):
+            items[slot] = entry
+
+    def sample(self, cls: str, gen: Rng) -> dict[str, torch.Tensor]:
         """A uniformly random entry (kept in the cache)."""
         items = self.entries[cls]
-        idx = int(torch.randint(0, len(items), (1,), generator=gen, device=gen.device))
-        return items[idx]
+        return items[as_draws(gen).entry(cls, len(items))]
 
     def add_batch(self, img1: torch.Tensor, sem1: torch.Tensor, flow: torch.Tensor,
-                  cfg: SemAugConfig, gen: torch.Generator) -> int:
+                  cfg: SemAugConfig, gen: Rng) -> int:
         """Find objects in a batch (img B x 3 x H x W [0,1], sem B x H x W, first-pass flow)
-        and push them; returns how many were added."""
+        and push them; returns how many were added. With `entry_draw: independent` one by
+        one in image order; with `distinct` per class as one batch (`push_batch`)."""
+        draws = as_draws(gen)
         sem_np = sem1.detach().to("cpu", torch.uint8).numpy()
+        per_class: dict[str, list[dict[str, torch.Tensor]]] = {c: [] for c in self.classes}
         added = 0
         for b in range(sem_np.shape[0]):
-            for cut in self._cutouts(sem_np[b], cfg, gen):
+            for cut in self._cutouts(sem_np[b], cfg, draws):
                 if cut.cls not in self.entries:
                     continue
                 entry = make_entry(img1[b], sem1[b], flow[b], cut, self.device,
                                    soft=cfg.frame2_blend == "soft")
-                self.push(cut.cls, entry, gen)
+                if cfg.entry_draw == "distinct":
+                    per_class[cut.cls].append(entry)
+                else:
+                    self.push(cut.cls, entry, draws)
                 added += 1
+        for cls, batch in per_class.items():
+            self.push_batch(cls, batch, draws)
         return added
 
     @staticmethod
-    def _cutouts(sem: np.ndarray, cfg: SemAugConfig, gen: torch.Generator) -> list[Cutout]:
+    def _cutouts(sem: np.ndarray, cfg: SemAugConfig, gen: Rng) -> list[Cutout]:
         """The objects of one map that are cached: every accepted one (`vehicles_cached:
         all`), or one random vehicle and the pole group (`one_random`, the release)."""
         found = find_objects(sem, cfg)
@@ -239,11 +402,10 @@ class OccluderCache:
         vehicles = [c for c in found if c.cls == "vehicle"]
         others = [c for c in found if c.cls != "vehicle"]
         if len(vehicles) > 1:
-            pick = int(torch.randint(0, len(vehicles), (1,), generator=gen, device=gen.device))
-            vehicles = [vehicles[pick]]
+            vehicles = [vehicles[as_draws(gen).vehicle(len(vehicles))]]
         return vehicles + others
 
-    def sample_batch(self, cls: str, b: int, mode: str, gen: torch.Generator
+    def sample_batch(self, cls: str, b: int, mode: str, gen: Rng
                      ) -> list[dict[str, torch.Tensor]]:
         """One entry per image: drawn independently (repeats possible) or, as the release,
         b distinct entries (`entry_draw: distinct`)."""
@@ -254,8 +416,7 @@ class OccluderCache:
         items = self.entries[cls]
         if b > len(items):
             raise ValueError(f"sem_aug.entry_draw distinct needs cache_size >= batch ({b})")
-        idx = torch.randperm(len(items), generator=gen, device=gen.device)[:b]
-        return [items[int(i)] for i in idx]
+        return [items[i] for i in as_draws(gen).distinct_entries(cls, len(items), b)]
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -295,7 +456,7 @@ def _paste_canvas(entries: list[dict[str, torch.Tensor] | None], h: int, w: int,
 
 
 def _slot_entries(cache: OccluderCache, orders: list[list[str]], slot: int, mode: str,
-                  gen: torch.Generator) -> list[dict[str, torch.Tensor]]:
+                  gen: Rng) -> list[dict[str, torch.Tensor]]:
     """The entries pasted in one slot: image i gets class orders[i][slot]."""
     if mode == "independent":
         return [cache.sample(order[slot], gen) for order in orders]
@@ -374,13 +535,9 @@ def paste_slot(st: PassSample, entries: list[dict[str, torch.Tensor]], motion: t
 
 
 def _draw_motion(entries: list[dict[str, torch.Tensor]], cfg: SemAugConfig,
-                 gen: torch.Generator, device: torch.device) -> torch.Tensor:
+                 gen: Rng, device: torch.device) -> torch.Tensor:
     """Each entry's mean flow x U(scale_range), negated with p = reverse_prob (B x 2)."""
-    b = len(entries)
-    scale = cfg.scale_range[0] + (cfg.scale_range[1] - cfg.scale_range[0]) * torch.rand(
-        b, generator=gen, device=gen.device)
-    sign = torch.where(torch.rand(b, generator=gen, device=gen.device) < cfg.reverse_prob,
-                       -1.0, 1.0)
+    scale, sign = as_draws(gen).motion(len(entries), cfg)
     return torch.stack([e["flow"].to(device) for e in entries]) * (scale * sign).to(device)[:, None]
 
 
@@ -400,7 +557,7 @@ def sky_prior(sem1: torch.Tensor, target: torch.Tensor, cfg: SemAugConfig
 def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
                      sem2: torch.Tensor, flow: torch.Tensor, noc: torch.Tensor,
                      cache: OccluderCache, cfg: SemAugConfig,
-                     gen: torch.Generator) -> dict[str, torch.Tensor] | None:
+                     gen: Rng) -> dict[str, torch.Tensor] | None:
     """Build the third-pass sample, or None when no class is enabled/ready and no sky (or,
     with `sky_only_pass: false`, no class is ready).
 
@@ -419,12 +576,12 @@ def semantic_augment(img1: torch.Tensor, img2: torch.Tensor, sem1: torch.Tensor,
                     torch.zeros(b, 1, h, w, device=dev), torch.zeros(b, 1, h, w, device=dev))
     # per image a random order of the ready classes
     # (`entry_draw: distinct`, the release: one order for the whole batch)
-    orders = [[ready[j] for j in torch.randperm(len(ready), generator=gen, device=gen.device)]
-              for _ in range(b if cfg.entry_draw == "independent" else 1)] * (
-                  1 if cfg.entry_draw == "independent" else b)
+    draws = as_draws(gen)
+    one = cfg.entry_draw != "independent"
+    orders = draws.class_orders(ready, 1 if one else b) * (b if one else 1)
     for slot in range(len(ready)):
-        entries = _slot_entries(cache, orders, slot, cfg.entry_draw, gen)
-        paste_slot(st, entries, _draw_motion(entries, cfg, gen, dev), cfg)
+        entries = _slot_entries(cache, orders, slot, cfg.entry_draw, draws)
+        paste_slot(st, entries, _draw_motion(entries, cfg, draws, dev), cfg)
     # the sky rule on frame 1 after the pastes, as the release (objects keep their motion)
     st.target, extra = sky_prior(st.sem1, st.target, cfg)
     return finish_sample(st, noc, extra, cfg)
