@@ -9,7 +9,7 @@ it drew them) and its outputs: its loader's torchvision / PIL appearance transfo
 pairs, and three iterations of its semantic augmentation with fixed, pre-filled caches
 (the loader's object masks and jitter, the training loop's pops, pastes, sky rule and
 pushes). This code is fed the same choices through its real code path
-(`training.semantic_aug.ReplayDraws`, `training.augment.release_jitter`) and must give
+(`training.semantic_aug_draws.ReplayDraws`, `training.augment.release_jitter`) and must give
 the same frames, labels, targets, masks and caches.
 
 Tolerances: the jittered frames are 8-bit (PIL) and must be equal, pixel for pixel; frame
@@ -39,13 +39,12 @@ from training.augment import (
 from training.semantic_aug import (
     Cutout,
     OccluderCache,
-    ReplayDraws,
     SemAugConfig,
-    TorchDraws,
     find_vehicles,
     make_entry,
     semantic_augment,
 )
+from training.semantic_aug_draws import ReplayDraws, TorchDraws
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "release_fixtures" / "sem_aug_draws.npz"
 CLASS = {"car": "vehicle", "pole": "pole"}  # the release's cache names -> this code's
