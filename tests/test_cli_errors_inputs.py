@@ -166,6 +166,14 @@ def test_train_refuses_bad_config_values_with_their_key(r, tmp_path, capfd, bad,
     assert not (tmp_path / "run").exists()
 
 
+def test_jittered_background_refuses_contrast_jitter_at_load(r, tmp_path, capfd):
+    """The release's loader jitters brightness only (docs/method.md): said before training."""
+    refused(capfd, ["train", str(r / "cfg.yaml"), "--out", str(tmp_path / "run"),
+                    "--set", "sem_aug.background=jittered", "--set", "ar.contrast=0.2"],
+            "ar.contrast")
+    assert not (tmp_path / "run").exists()
+
+
 def test_adapt_refuses_a_nan_learning_rate_before_training(r, tmp_path, capfd):
     refused(capfd, ["adapt", str(r / "bag"), "--out", str(tmp_path / "run"), "--checkpoint",
                     str(r / "m.pt"), "--set", "optim.lr.0.lr=.nan", "--no-progress"],

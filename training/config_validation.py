@@ -76,6 +76,11 @@ def validate_values(cfg: dict[str, Any]) -> None:
             _check_range(f"loss.{section}.{name}", value, 0.0, None, True)
     for i, value in enumerate(cfg["loss"]["level_weights"]):
         _check_range(f"loss.level_weights.{i}", value, 0.0, None, True)
+    ar, sem_aug = cfg["ar"], cfg["sem_aug"]
+    if sem_aug["background"] == "jittered" and (ar["contrast"] or ar["saturation"]):
+        raise InputError("config keys 'ar.contrast' and 'ar.saturation' must be 0 with "
+                         "'sem_aug.background: jittered' (the release's loader jitters "
+                         f"brightness only), got {ar['contrast']!r} and {ar['saturation']!r}")
     if len(cfg["loss"]["level_weights"]) != 5:
         raise InputError("config key 'loss.level_weights' needs 5 weights (finest first), got "
                          f"{cfg['loss']['level_weights']!r}")
