@@ -228,3 +228,24 @@ def flow_of(msg: Image) -> np.ndarray:
     from semarflow_core.image_msg import image_to_flow
 
     return image_to_flow(msg)
+
+
+class Clock:
+    """Monotonic stamps (ns) shared by the tests of this module."""
+
+    def __init__(self) -> None:
+        self.t = 1_000 * 1_000_000_000
+
+    def next(self, dt: float = 0.1) -> int:
+        self.t += round(dt * 1e9)
+        return self.t
+
+
+def encode(rgb: np.ndarray, encoding: str) -> dict:
+    arr = {"rgb8": rgb, "bgr8": rgb[:, :, ::-1],
+           "rgba8": np.dstack([rgb, np.full(rgb.shape[:2], 255, np.uint8)]),
+           "bgra8": np.dstack([rgb[:, :, ::-1], np.full(rgb.shape[:2], 255, np.uint8)]),
+           "mono8": rgb[:, :, :1]}[encoding]
+    arr = np.ascontiguousarray(arr)
+    return dict(height=arr.shape[0], width=arr.shape[1], encoding=encoding, is_bigendian=0,
+                step=arr.shape[1] * arr.shape[2], data=arr.tobytes())

@@ -1,4 +1,5 @@
-"""Integration tests of `flow_node` over real DDS: node subprocesses, isolated domain.
+"""Integration tests of `flow_node` over real DDS: node subprocesses, isolated domain
+(its command line and parameter checks without a graph: test_node_cli.py).
 
 Two nodes run for the whole module on one random ROS_DOMAIN_ID: `/front/flow_node`
 (`flow_node`) with a random-init SemARFlow (semantic) checkpoint and the occlusion output
@@ -19,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from node_helpers import (
+    Clock,
     Harness,
+    encode,
     flow_of,
     make_checkpoint,
     make_msg,
@@ -36,7 +38,6 @@ from semarflow_core.boundaries import motion_boundaries, occlusion_from_fb
 from semarflow_core.estimator import FlowEstimator
 from semarflow_core.flow_viz import flow_to_color
 from semarflow_core.image_msg import image_to_labels, image_to_rgb, mono8_to_fields, rgb_to_fields
-from semarflow_ros import node_params
 from semarflow_ros.diagnostics import FIX_HINT
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,17 +53,6 @@ BAD_STARTS = {  # parameter override -> text the error line must contain
     "engine:=tensorrt": "engine",
     "input_width:=0": "both be 0",  # height 64 from NET, width 0 = the model's: refused
 }
-
-
-class Clock:
-    """Monotonic stamps (ns) shared by the tests of this module."""
-
-    def __init__(self) -> None:
-        self.t = 1_000 * 1_000_000_000
-
-    def next(self, dt: float = 0.1) -> int:
-        self.t += round(dt * 1e9)
-        return self.t
 
 
 @pytest.fixture(scope="module")
@@ -121,57 +111,6 @@ def send(h: Harness, rgb, labels, stamp: int, image_topic=FRONT_IMAGE, sem_topic
         f["encoding"] = sem_encoding
         h.publish(sem_topic, make_msg(f, stamp, frame_id))
     return h.publish(image_topic, make_msg(encode(rgb, encoding), stamp, frame_id))
-
-
-def encode(rgb: np.ndarray, encoding: str) -> dict:
-    arr = {"rgb8": rgb, "bgr8": rgb[:, :, ::-1],
-           "rgba8": np.dstack([rgb, np.full(rgb.shape[:2], 255, np.uint8)]),
-           "bgra8": np.dstack([rgb[:, :, ::-1], np.full(rgb.shape[:2], 255, np.uint8)]),
-           "mono8": rgb[:, :, :1]}[encoding]
-    arr = np.ascontiguousarray(arr)
-    return dict(height=arr.shape[0], width=arr.shape[1], encoding=encoding, is_bigendian=0,
-                step=arr.shape[1] * arr.shape[2], data=arr.tobytes())
-
-
-# --------------------------------------------------------------------------- no ROS needed
-def test_help_exits_zero_without_starting_a_node():
-    code = ("import sys, runpy; sys.argv = ['flow_node', '--help'];"
-            "import semarflow_ros.flow_node as m; rc = m.main();"
-            "assert 'torch' not in sys.modules, 'help loaded the model';"
-            "sys.exit(rc)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=60, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("usage: flow_node")
-    for spec in node_params.PARAMS:
-        assert spec.name in proc.stdout
-    cli = subprocess.run([sys.executable, "-m", "semarflow_ros.cli", "node", "--help"],
-                         capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert cli.returncode == 0 and "--ros-args" in cli.stdout
-    stray = subprocess.run([sys.executable, "-m", "semarflow_ros.flow_node", "--bogus"],
-                           capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert stray.returncode == 2 and "unrecognized arguments" in stray.stderr
-
-
-def test_yaml_holds_exactly_the_declared_defaults_and_launch_file_compiles():
-    import py_compile
-
-    data = yaml.safe_load((REPO / "config" / "flow_node.yaml").read_text())
-    params = data["/**"]["ros__parameters"]
-    assert params == node_params.DEFAULTS
-    py_compile.compile(str(REPO / "launch" / "flow_node.launch.py"), doraise=True)
-
-
-def test_parameter_checks():
-    assert node_params.check_all(node_params.DEFAULTS) == []
-    for device in ("auto", "cpu", "cuda", "cuda:1"):
-        assert node_params.check("device", device) is None, device
-    bad = {"input_width": 100, "device": "tpu", "precision": "int8", "queue_size": 0,
-           "boundary_relative": float("nan"), "publish_color": 1, "boundary_classes": ["x"],
-           "max_frame_gap": 0.0, "semantic_format": "ade", "engine": "tensorrt",
-           "refine": "bilateral"}
-    for name, value in bad.items():
-        assert node_params.check(name, value), name
 
 
 # --------------------------------------------------------------------------- graph
