@@ -18,6 +18,9 @@
 # --set optim.iters=N. Frames at the bundled model's 256 x 832, trained on random
 # 128 x 384 crops (the pixel scale it infers at, a quarter of the cost per iteration);
 # validated and exported at 256 x 832.
+# The release switches (docs/method.md) stay at this code's values, which trained at least
+# as well here as the release's (docs/history.md, "Release switches on the synthetic and
+# adapt recipes").
 base: base_kitti.yaml
 name: adapt
 seed: 0

@@ -15,6 +15,9 @@
 # values below are what a new run uses from the start.
 # Resume with `semarflow train --resume RUN`; the schedule spans all 40,000 iterations, so
 # resuming never restarts the learning rate. Commands: docs/training.md.
+# The release switches (docs/method.md) stay at this code's values, which trained at least
+# as well here as the release's (docs/history.md, "Release switches on the synthetic and
+# adapt recipes").
 base: base_kitti.yaml
 name: synth_v2
 seed: 0
