@@ -62,6 +62,67 @@ def _sleep_until(deadline: float, stop: Callable[[], bool]) -> None:
         time.sleep(min(left, 0.05) if left > 0.002 else left)
 
 
+def _selected_topics(reader: BagReader, topics: Sequence[str] | None) -> dict[str, str]:
+    """topic -> message type of what plays: `topics` (each must be in the bag) or all."""
+    all_topics = reader.topics
+    if topics:
+        missing = [t for t in topics if t not in all_topics]
+        if missing:
+            raise BagError(
+                f"{reader.path}: topic(s) {', '.join(missing)} not in bag "
+                f"(topics: {', '.join(all_topics) or 'none'})"
+            )
+        selected = {t: all_topics[t] for t in topics}
+    else:
+        selected = dict(all_topics)
+    if not selected:
+        raise BagError(f"{reader.path}: bag has no topics to play")
+    return selected
+
+
+def _wait_for_subscribers(pubs: dict[str, Any], seconds: float,
+                          stop: Callable[[], bool]) -> None:
+    """Wait up to `seconds` until every publisher has a subscriber (or `stop()`)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and not stop():
+        if all(p.get_subscription_count() > 0 for p in pubs.values()):
+            return
+        time.sleep(0.02)
+
+
+@dataclass
+class _Pass:
+    """What one pass over the bag publishes to, and when it starts."""
+
+    pubs: dict[str, Any]
+    clock_pub: Any | None
+    rate: float
+    start_ns: int | None
+    stop: Callable[[], bool]
+
+
+def _play_once(reader: BagReader, out: _Pass, t0_wall: float, summary: PlaySummary,
+               counts: Counter[str]) -> None:
+    """One pass: each message at `t0_wall + (log_time - first log_time) / rate`."""
+    t0_bag: int | None = None
+    for m in reader.messages(list(out.pubs), start_ns=out.start_ns, decode=False):
+        if out.stop():
+            return
+        if t0_bag is None:
+            t0_bag = m.log_time_ns
+        due = t0_wall + (m.log_time_ns - t0_bag) / 1e9 / out.rate
+        _sleep_until(due, out.stop)
+        summary.max_lag_s = max(summary.max_lag_s, time.monotonic() - due)
+        if out.clock_pub is not None:
+            from rosgraph_msgs.msg import Clock
+
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
+            out.clock_pub.publish(c)
+        out.pubs[m.topic].publish(m.raw)
+        counts[m.topic] += 1
+
+
 def play_bag(
     bag: str | Path,
     *,
@@ -88,19 +149,7 @@ def play_bag(
     with BagReader(bag) as reader:
         if reader.is_ros1:
             raise BagError(f"{reader.path}: ROS 1 bags cannot be played (convert with rosbags)")
-        all_topics = reader.topics
-        if topics:
-            missing = [t for t in topics if t not in all_topics]
-            if missing:
-                raise BagError(
-                    f"{reader.path}: topic(s) {', '.join(missing)} not in bag "
-                    f"(topics: {', '.join(all_topics) or 'none'})"
-                )
-            selected = {t: all_topics[t] for t in topics}
-        else:
-            selected = dict(all_topics)
-        if not selected:
-            raise BagError(f"{reader.path}: bag has no topics to play")
+        selected = _selected_topics(reader, topics)
         classes = {t: message_class(ty) for t, ty in selected.items()}
         start_ns = None if start_s is None else reader.start_ns + round(start_s * 1e9)
 
@@ -122,32 +171,13 @@ def play_bag(
 
                 clock_pub = node.create_publisher(Clock, "/clock", qos)
             if wait_for_subscribers_s > 0:
-                deadline = time.monotonic() + wait_for_subscribers_s
-                while time.monotonic() < deadline and not stop():
-                    if all(p.get_subscription_count() > 0 for p in pubs.values()):
-                        break
-                    time.sleep(0.02)
+                _wait_for_subscribers(pubs, wait_for_subscribers_s, stop)
+            out = _Pass(pubs, clock_pub, rate, start_ns, stop)
             t_begin = time.monotonic()
             while True:
                 summary.loops += 1
                 t0_wall = time.monotonic() + (delay_s if summary.loops == 1 else 0.0)
-                t0_bag: int | None = None
-                for m in reader.messages(list(selected), start_ns=start_ns, decode=False):
-                    if stop():
-                        break
-                    if t0_bag is None:
-                        t0_bag = m.log_time_ns
-                    due = t0_wall + (m.log_time_ns - t0_bag) / 1e9 / rate
-                    _sleep_until(due, stop)
-                    summary.max_lag_s = max(summary.max_lag_s, time.monotonic() - due)
-                    if clock_pub is not None:
-                        from rosgraph_msgs.msg import Clock
-
-                        c = Clock()
-                        c.clock.sec, c.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
-                        clock_pub.publish(c)
-                    pubs[m.topic].publish(m.raw)
-                    counts[m.topic] += 1
+                _play_once(reader, out, t0_wall, summary, counts)
                 if stop() or not loop or (max_loops is not None and summary.loops >= max_loops):
                     break
             summary.elapsed_s = time.monotonic() - t_begin
