@@ -107,16 +107,10 @@ def _progress(enabled: bool, what: str):
     return report
 
 
-def run(args: argparse.Namespace) -> int:
+def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int, int]:
+    """Refuse contradictory or out-of-range options; returns (size, seed, length)."""
     from semarflow_core.errors import InputError
-    from training.synth import (
-        MAX_SEQUENCE_FRAMES,
-        SPLITS,
-        check_training_seeds,
-        staged_output,
-        write_benchmark,
-        write_sequences,
-    )
+    from training.synth import MAX_SEQUENCE_FRAMES
 
     if args.out_dir is None and args.bag is None:
         raise InputError("give an OUT_DIR and/or --bag OUT_BAG")
@@ -142,12 +136,58 @@ def run(args: argparse.Namespace) -> int:
     if length > MAX_SEQUENCE_FRAMES:
         raise InputError(f"--length must be <= {MAX_SEQUENCE_FRAMES} (10 s at 10 Hz; the "
                          f"generated street is ~260 m long), got {length}")
-    show = not args.no_progress
+    return size, seed, length
+
+
+def _write_sequences(args: argparse.Namespace, seed: int, length: int,
+                     size: tuple[int, int]) -> None:
+    """OUT_DIR as training sequences (--sequences K), staged then moved into place."""
+    from semarflow_core.fileutil import exclusive_output
+    from training.synth import check_training_seeds, staged_output, write_sequences
+
+    seeds = range(seed, seed + args.sequences)
+    check_training_seeds(seeds)
+    with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
+        write_sequences(tmp, seeds, length, size, noise=args.noise != "off",
+                        val_fraction=args.val_fraction,
+                        progress=_progress(not args.no_progress, "frames"), jobs=args.jobs,
+                        generator=args.generator)
+    print(f"wrote {args.sequences} sequences x {length} frames ({size[0]}x{size[1]}) "
+          f"to {args.out_dir}")
+
+
+def _write_benchmark(args: argparse.Namespace, seed: int, size: tuple[int, int]) -> None:
+    """OUT_DIR as a flow benchmark: --pairs N from --seed, or a fixed --split."""
+    from semarflow_core.errors import InputError
+    from semarflow_core.fileutil import exclusive_output
+    from training.synth import SPLITS, staged_output, write_benchmark
+
+    split = SPLITS[args.split] if args.split else None
+    if split is not None:
+        n = split.pairs if args.pairs is None else args.pairs
+        if n > split.pairs:
+            raise InputError(f"{split.name} has {split.pairs} pairs, asked for {n}")
+        seeds, size = split.seeds[:n], split.size
+        split_name = split.name if n == split.pairs else f"{split.name}[:{n}]"
+    else:
+        n = 10 if args.pairs is None else args.pairs
+        seeds, split_name = range(seed, seed + n), None
+    with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
+        write_benchmark(tmp, seeds, size, noise=args.noise == "on", split=split_name,
+                        progress=_progress(not args.no_progress, "pairs"), jobs=args.jobs,
+                        generator=args.generator)
+    print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from semarflow_core.errors import InputError
+
+    size, seed, length = _check_args(args)
     domain = capture_domain(args)
     if not domain.is_default and args.bag is None:
         raise InputError("the capture-domain options (--focal-scale, --camera-height, "
                          "--camera-pitch, --color-cast, --exposure, --dusk) need --bag")
-    from semarflow_core.fileutil import check_outputs, exclusive_output
+    from semarflow_core.fileutil import check_outputs
 
     check_outputs([], [args.out_dir, args.bag], kind="dir")
     if args.bag is not None:  # before OUT_DIR is written: refuse a bag that is not ours
@@ -157,38 +197,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out_dir is not None:
         if args.sequences is not None:
-            seeds = range(seed, seed + args.sequences)
-            check_training_seeds(seeds)
-            noise = args.noise != "off"
-            with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
-                write_sequences(tmp, seeds, length, size, noise=noise,
-                                val_fraction=args.val_fraction,
-                                progress=_progress(show, "frames"), jobs=args.jobs,
-                                generator=args.generator)
-            print(f"wrote {args.sequences} sequences x {length} frames ({size[0]}x{size[1]}) "
-                  f"to {args.out_dir}")
+            _write_sequences(args, seed, length, size)
         else:
-            split = SPLITS[args.split] if args.split else None
-            if split is not None:
-                n = split.pairs if args.pairs is None else args.pairs
-                if n > split.pairs:
-                    raise InputError(f"{split.name} has {split.pairs} pairs, asked for {n}")
-                seeds, size = split.seeds[:n], split.size
-                split_name = split.name if n == split.pairs else f"{split.name}[:{n}]"
-            else:
-                n = 10 if args.pairs is None else args.pairs
-                seeds, split_name = range(seed, seed + n), None
-            noise = args.noise == "on"
-            with exclusive_output(args.out_dir), staged_output(args.out_dir, args.force) as tmp:
-                write_benchmark(tmp, seeds, size, noise=noise, split=split_name,
-                                progress=_progress(show, "pairs"), jobs=args.jobs,
-                                generator=args.generator)
-            print(f"wrote {n} pairs ({size[0]}x{size[1]}) to {args.out_dir}")
+            _write_benchmark(args, seed, size)
     if args.bag is not None:
         from semarflow_ros.synth_bag import write_synth_bag
 
         counts = write_synth_bag(args.bag, seed, length, size, args.noise == "on", args.force,
-                                 _progress(show, "frames"), domain=domain,
+                                 _progress(not args.no_progress, "frames"), domain=domain,
                                  generator=args.generator)
         print(f"wrote {args.bag}: " + ", ".join(f"{t} {c}" for t, c in sorted(counts.items())))
     return 0
