@@ -285,7 +285,9 @@ def sem_aug_loop(rel, rel_l: dict, rec: Recorder) -> dict[str, np.ndarray]:
     step 2: new caches 1/4 and 0/4 (no class ready: no third pass although there is sky).
     Each step: the loader's find_obj_mask and appearance transform (recorded draws), the
     training loop's statements (trainer/kitti_trainer_ar.py) with its pops, pastes, the
-    sky rule and the pushes (recorded draws), the outputs and the caches after the push."""
+    sky rule and the pushes (recorded draws), the outputs and the caches after the push.
+    One long function on purpose: its loop restates the release's statements in the
+    release's order, so that it reads side by side with trainer/kitti_trainer_ar.py."""
     import random
 
     random.seed(5)
