@@ -78,17 +78,19 @@ def _payload(msg: Any, what: str) -> tuple[np.ndarray, str, str]:
     return buf, codec, fmt
 
 
-def _check_header_size(buf: np.ndarray, codec: str, what: str) -> None:
+def _check_header_size(buf: np.ndarray, codec: str, fmt: str, what: str) -> None:
     """Refuse data whose header claims more pixels than `image_io.MAX_IMAGE_PIXELS`,
-    before decoding it (a few bytes can claim gigabytes; docs/data_safety.md)."""
+    before decoding it (a few bytes can claim gigabytes; docs/data_safety.md), and PNG
+    data with a truncated or corrupt chunk (so libpng never prints its own error first)."""
     import io
 
     from PIL import Image
 
     from semarflow_core.image_io import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 
+    data = buf.tobytes()
     try:
-        with Image.open(io.BytesIO(buf.tobytes())) as im:
+        with Image.open(io.BytesIO(data)) as im:
             w, h = im.size
     except Image.DecompressionBombError:
         raise InputError(f"{what}: {codec.upper()} header claims more than "
@@ -99,6 +101,14 @@ def _check_header_size(buf: np.ndarray, codec: str, what: str) -> None:
     if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
         raise InputError(f"{what}: {codec.upper()} header claims {w} x {h} pixels, more than "
                          f"the limit of {MAX_IMAGE_PIXELS // 1_000_000} megapixels; not decoded")
+    if codec == "png":
+        try:
+            with Image.open(io.BytesIO(data)) as probe:
+                probe.verify()  # every chunk complete, every CRC right; decodes nothing
+        except Exception as exc:  # Pillow raises many kinds here (struct.error, EOFError)
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            raise InputError(f"{what}: cannot decode {buf.size} bytes of PNG (format {fmt!r}; "
+                             f"truncated or corrupt: {why})") from None
 
 
 def _decode(buf: np.ndarray, codec: str, fmt: str, what: str) -> np.ndarray:
@@ -106,7 +116,7 @@ def _decode(buf: np.ndarray, codec: str, fmt: str, what: str) -> np.ndarray:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Pillow's DecompressionBombWarning
-        _check_header_size(buf, codec, what)
+        _check_header_size(buf, codec, fmt, what)
     try:
         img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     except cv2.error:

@@ -77,3 +77,20 @@ def test_bad_compressed_data_raises_one_line_errors():
         ci.to_rgb(_msg("jpeg", b""))
     with pytest.raises(InputError, match="compressedDepth"):
         ci.to_rgb(_msg("16UC1; compressedDepth png", b"\x89PNG\r\n\x1a\n...."))
+
+
+@pytest.mark.parametrize("damage", ["flipped_byte", "truncated"])
+def test_corrupt_png_is_one_line_and_libpng_stays_quiet(damage, capfd):
+    """A PNG with a bad CRC or a missing end is refused before OpenCV decodes it, so the
+    only line is ours (libpng would print its own 'libpng error: ...' to stderr first)."""
+    png = bytearray(ci.encode_compressed(_rgb(), "png")["data"])
+    if damage == "flipped_byte":
+        png[len(png) // 2] ^= 0xFF
+    else:
+        png = png[:-30]
+    capfd.readouterr()
+    with pytest.raises(InputError, match=r"cannot decode \d+ bytes of PNG .*truncated or corrupt"):
+        ci.to_rgb(_msg("png", bytes(png)))
+    with pytest.raises(InputError, match="truncated or corrupt"):
+        ci.to_labels(_msg("mono8; png compressed", bytes(png)))
+    assert "libpng" not in capfd.readouterr().err
