@@ -4,7 +4,9 @@ model:
   variant: final
   sem_enc_layers: null
   learned_upsampler: null
+  half_res_refiner: null
   init: semarflow_core/weights/semarflow_synth.pt
+  train_only: []
 data:
   size:
   - 256
@@ -46,6 +48,12 @@ data:
     blur_p: 0.25
     jpeg_p: 0.3
     gray_p: 0.15
+  small_motion:
+    fraction: 0.0
+    static: 0.25
+    shift_px: 2.0
+    zoom: 0.015
+    rotate_deg: 0.3
 optim:
   iters: 40000
   batch_size: 2
@@ -54,6 +62,9 @@ optim:
   - 0.999
   weight_decay: 1.0e-06
   grad_clip: 10.0
+  eps: 1.0e-08
+  decay_biases: true
+  reset_at_stage_switch: false
   ema_decay: 0.995
   lr:
   - start: 0
@@ -81,6 +92,8 @@ loss:
   smooth_weight: 0.0
   smooth_alpha: 10.0
   with_backward: true
+  occlusion_levels: each
+  photometric_masking: maps
   photometric:
     weight: 1.0
     start: 0
@@ -124,6 +137,12 @@ ar:
   translate: 0.04
   translate_between: 0.005
   hflip: true
+  flow_l1: sum
+  affine_space: pixels
+  rotate_between_draw: uniform
+  mask_resample: nearest
+  label_warp: nearest
+  noise_draw: per_image
 sem_aug:
   enabled: true
   start: 0
@@ -149,6 +168,13 @@ sem_aug:
   reference_size:
   - 256
   - 832
+  background: plain
+  vehicles_cached: all
+  entry_draw: independent
+  frame2_blend: threshold
+  sky_only_pass: true
+  box_size: count
+  new_occ_mask: thresholded
 run:
   device: auto
   amp: auto
@@ -158,6 +184,8 @@ run:
   val_every: 500
   val_max_pairs: 0
   val_at_start: false
+  val_resize: align_corners
+  val_empty_occ: skip
   best_metric: EPE_all
   log_every: 10
   image_every: 500
