@@ -86,7 +86,7 @@ def _check_header_size(buf: np.ndarray, codec: str, fmt: str, what: str) -> None
 
     from PIL import Image
 
-    from semarflow_core.image_io import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+    from semarflow_core.image_io import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, png_chunk_problem
 
     data = buf.tobytes()
     try:
@@ -101,14 +101,10 @@ def _check_header_size(buf: np.ndarray, codec: str, fmt: str, what: str) -> None
     if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
         raise InputError(f"{what}: {codec.upper()} header claims {w} x {h} pixels, more than "
                          f"the limit of {MAX_IMAGE_PIXELS // 1_000_000} megapixels; not decoded")
-    if codec == "png":
-        try:
-            with Image.open(io.BytesIO(data)) as probe:
-                probe.verify()  # every chunk complete, every CRC right; decodes nothing
-        except Exception as exc:  # Pillow raises many kinds here (struct.error, EOFError)
-            why = " ".join(str(exc).split()) or type(exc).__name__
-            raise InputError(f"{what}: cannot decode {buf.size} bytes of PNG (format {fmt!r}; "
-                             f"truncated or corrupt: {why})") from None
+    why = png_chunk_problem(io.BytesIO(data)) if codec == "png" else None
+    if why is not None:
+        raise InputError(f"{what}: cannot decode {buf.size} bytes of PNG (format {fmt!r}; "
+                         f"truncated or corrupt: {why})")
 
 
 def _decode(buf: np.ndarray, codec: str, fmt: str, what: str) -> np.ndarray:

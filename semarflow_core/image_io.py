@@ -15,6 +15,7 @@ import os
 import re
 import warnings
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -65,16 +66,22 @@ def open_image(path: PathLike, what: str = "image", error: type[Exception] = Inp
     return im
 
 
-def _png_problem(path: Path) -> str | None:
-    """None if every chunk of the PNG is complete with a correct CRC (no decoding)."""
+def png_chunk_problem(source: PathLike | BinaryIO) -> str | None:
+    """None if every chunk of the PNG (a path or a binary file object) is complete with a
+    correct CRC, else why not; decodes nothing, so libpng never prints its own error."""
     from PIL import Image
 
     try:
-        with Image.open(path) as probe:
+        with Image.open(source) as probe:
             probe.verify()
     except Exception as exc:  # Pillow raises many kinds here (struct.error, EOFError, ...)
-        return f"cannot read PNG {path}: {_why(exc)} (truncated or corrupt file)"
+        return _why(exc)
     return None
+
+
+def _png_problem(path: Path) -> str | None:
+    why = png_chunk_problem(path)
+    return None if why is None else f"cannot read PNG {path}: {why} (truncated or corrupt file)"
 
 
 def _why(exc: BaseException) -> str:
